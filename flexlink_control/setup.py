@@ -32,5 +32,11 @@ setup(
             "controller = flexlink_control.controller_node:main",
             "trajectory = flexlink_control.trajectory_node:main",
         ],
+        # the node classes, for containers (several nodes in one process: flexlink.ros.container)
+        "flexlink.components": [
+            "eso = flexlink_control.eso_node:EsoNode",
+            "controller = flexlink_control.controller_node:ControllerNode",
+            "trajectory = flexlink_control.trajectory_node:TrajectoryNode",
+        ],
     },
 )

@@ -28,5 +28,7 @@ setup(
     entry_points={
         # node executables, installed to lib/flexlink_hw/ (see setup.cfg) where ros2 run looks
         "console_scripts": ["hardware_bridge = flexlink_hw.bridge_node:main"],
+        # the node class, for containers (several nodes in one process: flexlink.ros.container)
+        "flexlink.components": ["hardware_bridge = flexlink_hw.bridge_node:BridgeNode"],
     },
 )

@@ -28,5 +28,7 @@ setup(
         "console_scripts": [
             "plant = flexlink_sim.plant_node:main",
         ],
+        # the node class, for containers (several nodes in one process: flexlink.ros.container)
+        "flexlink.components": ["plant = flexlink_sim.plant_node:PlantNode"],
     },
 )

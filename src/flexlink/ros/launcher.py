@@ -6,21 +6,27 @@ A graph file is YAML:
     modes: [lockstep, realtime]   # optional: the timing modes the graph supports, first = default
     nodes:
       - {name: plant, package: flexlink_sim, executable: plant}
-      - {name: eso, package: flexlink_control, executable: eso}
+      - {name: eso, package: flexlink_control, executable: eso, container: control}
+      - {name: controller, package: flexlink_control, executable: controller, container: control}
     parameters:                   # ROS 2 params-file format, keyed by node name (or /**)
       controller:
         ros__parameters: {law: robust_adrc}
 
-Each node runs as its own process (`lib/<package>/<executable>` found through the ament index, as
-`ros2 run` finds it) with ``--ros-args -r __node:=NAME --params-file FILE``. Output is prefixed with the
-node's name. The run ends when the time-owning node exits 0; if any node dies first, the launcher stops
-the others and reports that node's name, exit code and last log lines. Ctrl-C (SIGINT) is forwarded.
+A node without ``container`` runs as its own process (`lib/<package>/<executable>` found through the
+ament index, as `ros2 run` finds it) with ``--ros-args -r __node:=NAME --params-file FILE``. Nodes with the
+same ``container`` run in one process (flexlink.ros.container: one executor, each node keeping its name,
+parameters and remaps); layout ``processes`` ignores the containers and runs one process per node. Output
+is prefixed with the process's name (the node's, or the container's). The run ends when the process of the
+time-owning node exits 0; if any process dies first, the launcher stops the others and reports the node
+(inside a container, the node whose callback failed), exit code and last log lines. Ctrl-C (SIGINT) is
+forwarded.
 """
 
 from __future__ import annotations
 
 import collections
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -37,6 +43,7 @@ import yaml
 from flexlink.errors import FlexlinkError, ParameterError
 
 MODES = ("lockstep", "realtime")
+LAYOUTS = ("graph", "processes")  # the graph file's containers, or one process per node
 LOG_TAIL = 20  # lines kept per node for the failure report
 STOP_GRACE = 10.0  # s between SIGINT and SIGTERM, and again before SIGKILL
 
@@ -51,6 +58,7 @@ class NodeSpec:
     package: str
     executable: str
     args: tuple[str, ...] = ()
+    container: str | None = None
 
 
 @dataclass(frozen=True)
@@ -121,17 +129,26 @@ def load_graph(graph: str) -> Graph:
         ]
         if missing:
             raise LaunchError(f"{path}: nodes[{i}] lacks {', '.join(missing)}")
+        container = entry.get("container")
+        if container is not None and (not isinstance(container, str) or not container):
+            raise LaunchError(f"{path}: nodes[{i}].container must be a non-empty name, got {container!r}")
+        if container is not None and entry.get("args"):
+            raise LaunchError(f"{path}: nodes[{i}] is in container {container!r} and cannot have 'args'")
         nodes.append(
             NodeSpec(
                 str(entry["name"]),
                 str(entry["package"]),
                 str(entry["executable"]),
                 tuple(str(a) for a in entry.get("args", ())),
+                container,
             )
         )
     names = [n.name for n in nodes]
     if len(set(names)) != len(names):
         raise LaunchError(f"{path}: node names must be unique, got {names}")
+    clash = sorted({n.container for n in nodes if n.container} & set(names))
+    if clash:
+        raise LaunchError(f"{path}: container names must differ from node names, got {clash}")
     plant = str(data.get("plant", names[0]))
     if plant not in names:
         raise LaunchError(f"{path}: 'plant: {plant}' is not one of the nodes {names}")
@@ -176,11 +193,17 @@ def graph_parameters(graph: Graph, mode: str, duration: float | None, observers:
     return out
 
 
-class _Process:
-    """One node's process with a thread copying its output (prefixed) and keeping the last lines."""
+FAILED_NODE = re.compile(r"node '([^']+)' failed in a ")  # a container's report (flexlink.ros.executor)
 
-    def __init__(self, spec: NodeSpec, argv: list[str], out: TextIO, lock: threading.Lock) -> None:
-        self.spec = spec
+
+class _Process:
+    """One process (a node, or a container of ``members``) with a thread copying its output (prefixed with
+    ``name``) and keeping the last lines."""
+
+    def __init__(self, name: str, members: tuple[str, ...], argv: list[str], out: TextIO,
+                 lock: threading.Lock) -> None:
+        self.name = name
+        self.members = members
         self.tail: collections.deque[str] = collections.deque(maxlen=LOG_TAIL)
         # own process group: a terminal's Ctrl-C reaches the launcher only, which forwards it in order
         self.popen = subprocess.Popen(
@@ -200,7 +223,7 @@ class _Process:
             line = line.rstrip("\n")
             self.tail.append(line)
             with lock:
-                print(f"[{self.spec.name}] {line}", file=out, flush=True)
+                print(f"[{self.name}] {line}", file=out, flush=True)
 
     def signal(self, sig: int) -> None:
         if self.popen.poll() is None:
@@ -232,9 +255,13 @@ class Launch:
         observers: int = 0,
         extra_ros_args: Sequence[str] = (),
         out: TextIO = sys.stdout,
+        layout: str = "graph",
     ) -> None:
+        if layout not in LAYOUTS:
+            raise ParameterError(f"layout: {layout!r} is not one of {', '.join(LAYOUTS)}")
         self.graph = graph
         self.mode = mode
+        self.layout = layout
         self.parameters = graph_parameters(graph, mode, duration, observers)
         self.extra_ros_args = list(extra_ros_args)
         self.out = out
@@ -251,24 +278,35 @@ class Launch:
         self.stop()
         self._tmp.cleanup()
 
+    def groups(self) -> dict[str, tuple[NodeSpec, ...]]:
+        """Process name -> the nodes it runs, in graph order (a container, or a node alone)."""
+        out: dict[str, list[NodeSpec]] = {}
+        for n in self.graph.nodes:
+            out.setdefault(n.container if n.container and self.layout == "graph" else n.name, []).append(n)
+        return {name: tuple(specs) for name, specs in out.items()}
+
     def start(self) -> None:
+        from flexlink.ros.container import component_class
+
         params = Path(self._tmp.name) / "params.yaml"
         params.write_text(yaml.safe_dump(self.parameters, sort_keys=True))
-        argvs = {
-            n.name: [
-                str(resolve_executable(n.package, n.executable)),
-                *n.args,
-                "--ros-args",
-                "-r",
-                f"__node:={n.name}",
-                "--params-file",
-                str(params),
-                *self.extra_ros_args,
-            ]
-            for n in self.graph.nodes
-        }  # resolve all first: a typo fails before anything starts
-        for spec in self.graph.nodes:
-            self.processes[spec.name] = _Process(spec, argvs[spec.name], self.out, self._lock)
+        ros_args = ["--params-file", str(params), *self.extra_ros_args]
+        argvs = {}
+        for name, specs in self.groups().items():  # resolve all first: a typo fails before anything starts
+            if len(specs) == 1 and specs[0].name == name:
+                n = specs[0]
+                argvs[name] = [str(resolve_executable(n.package, n.executable)), *n.args,
+                               "--ros-args", "-r", f"__node:={n.name}", *ros_args]
+            else:
+                for n in specs:
+                    resolve_executable(n.package, n.executable)
+                    component_class(n.package, n.executable)
+                members = [f"{n.package}/{n.executable}:{n.name}" for n in specs]
+                argvs[name] = [sys.executable, "-m", "flexlink.ros.container", *members, "--ros-args",
+                               *ros_args]
+        for name, specs in self.groups().items():
+            self.processes[name] = _Process(name, tuple(n.name for n in specs), argvs[name], self.out,
+                                            self._lock)
 
     def wait(self, timeout: float | None = None, poll: float = 0.05) -> LaunchResult:
         """Until the plant exits 0 (success), any node dies (failure) or ``timeout`` s pass (failure)."""
@@ -278,13 +316,21 @@ class Launch:
                 code = proc.popen.poll()
                 if code is None:
                     continue
-                if name == self.graph.plant and code == 0:
+                if self.graph.plant in proc.members and code == 0:
                     return LaunchResult(0, exit_codes=self._codes())
                 proc.join_output()
                 tail = "\n".join(f"    {line}" for line in proc.tail) or "    (no output)"
                 what = "exited early" if code == 0 else f"died with exit code {code}"
+                failed = next((m.group(1) for line in proc.tail if (m := FAILED_NODE.search(line))), None)
+                if failed is None and len(proc.members) == 1:
+                    failed = proc.members[0]
+                where = f"node {failed!r}" if failed else f"container {name!r}"
+                if failed and failed != name:
+                    where += f" (container {name!r}: {', '.join(proc.members)})"
+                elif not failed:
+                    where += f" ({', '.join(proc.members)})"
                 return LaunchResult(
-                    1, name, f"node {name!r} {what}; its last log lines:\n{tail}", self._codes()
+                    1, failed or name, f"{where} {what}; its last log lines:\n{tail}", self._codes()
                 )
             if deadline is not None and time.monotonic() > deadline:
                 return LaunchResult(1, None, f"timed out after {timeout:g} s", self._codes())

@@ -6,7 +6,8 @@ failed at run time, 2 refused start-up parameters (the message says which and wh
 Shutdown order: stop spinning, flush the publishers (:func:`flush_publishers`), destroy the node, shut the
 context down. rclpy's own signal handlers would shut the context down at the signal, before anything can
 be flushed, so they are replaced by Python's: SIGINT and SIGTERM raise KeyboardInterrupt in the spin loop,
-which wakes at least every ``SIGNAL_POLL`` s to let it (the wait itself is in C).
+which wakes at least every ``SIGNAL_POLL`` s to let it (the wait itself is in C). Every node of a process
+is flushed, then destroyed.
 """
 
 from __future__ import annotations
@@ -14,16 +15,18 @@ from __future__ import annotations
 import signal
 import sys
 import time
+import traceback
 from collections.abc import Callable, Sequence
 
 import rclpy
 from rclpy.duration import Duration
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 from flexlink.errors import FlexlinkError, ParameterError
+from flexlink.ros.executor import CallbackError, LeanExecutor
 
 # How long a finishing node waits for its reliable subscribers to acknowledge what it published. Samples a
 # slow subscriber (a recorder on a loaded machine) has not yet received, or lost from a full transport
@@ -31,7 +34,7 @@ from flexlink.errors import FlexlinkError, ParameterError
 # writer when the process exits. A subscriber that died (SIGKILL) stays matched until DDS notices, so it is
 # waited for this long; below the launcher's STOP_GRACE, and a second signal ends the wait at once.
 FLUSH_TIMEOUT = 5.0
-SIGNAL_POLL = 0.1  # s: the longest a signal waits for the spin loop when the node is idle
+SIGNAL_POLL = 0.05  # s: the longest a signal waits for the spin loop when the node is idle
 
 
 def flush_publishers(node: Node, timeout: float = FLUSH_TIMEOUT) -> bool:
@@ -50,46 +53,63 @@ def _interrupt(signum: int, _frame: object) -> None:
 
 
 def run_node(node_factory: Callable[[], Node], args: Sequence[str] | None = None) -> int:
-    """Run one node in its own process until shutdown and return the exit code.
+    """Run one node in its own process until shutdown and return the exit code (see :func:`run_nodes`)."""
+    return run_nodes([node_factory], args)
 
-    ``args`` is the full command line (``sys.argv``); ``--ros-args`` in it are honoured (``-p``,
-    ``--params-file``, ``-r`` remaps, ``__ns``, ``__node``). A node with a ``done`` attribute (an
+
+def run_nodes(node_factories: Sequence[Callable[[], Node]], args: Sequence[str] | None = None) -> int:
+    """Run nodes in this process, on one :class:`~flexlink.ros.executor.LeanExecutor`, until shutdown;
+    return the exit code.
+
+    ``args`` is the full command line (``sys.argv``); ``--ros-args`` in it are honoured by every node
+    (``-p``, ``--params-file``, ``-r`` remaps, ``__ns``, ``__node``). A node with a ``done`` attribute (an
     rclpy Future) ends the process when the future completes; its result, if an int, is the exit code.
     A node with a ``stop()`` method is stopped right after spinning ends, before anything that can wait
-    (the hardware bridge puts its output to 0 V there).
+    (the hardware bridge puts its output to 0 V there). A callback that raises ends the process with exit 1
+    and the traceback, naming the node (:class:`~flexlink.ros.executor.CallbackError`).
     """
     rclpy.init(args=list(sys.argv if args is None else args), signal_handler_options=SignalHandlerOptions.NO)
+    # installed whatever was inherited: a background job of a shell starts with SIGINT ignored
     signal.signal(signal.SIGINT, _interrupt)
     signal.signal(signal.SIGTERM, _interrupt)
-    node: Node | None = None
-    executor = SingleThreadedExecutor()
+    nodes: list[Node] = []
+    executor = LeanExecutor(max_wait=SIGNAL_POLL)
     code = 0
     try:
-        node = node_factory()
-        executor.add_node(node)
-        done = getattr(node, "done", None)
-        while rclpy.ok() and not (done is not None and done.done()):
-            executor.spin_once(timeout_sec=SIGNAL_POLL)
-        if done is not None and done.done() and isinstance(done.result(), int):
-            code = done.result()
+        for factory in node_factories:
+            nodes.append(factory())
+            executor.add_node(nodes[-1])
+        dones = [d for d in (getattr(n, "done", None) for n in nodes) if d is not None]
+        finished = None
+        while rclpy.ok() and finished is None:
+            executor.spin_once()
+            finished = next((d for d in dones if d.done()), None)
+        if finished is not None and isinstance(finished.result(), int):
+            code = finished.result()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (ParameterError, InvalidParameterValueException, InvalidParameterTypeException) as err:
         print(f"refused parameters: {err}", file=sys.stderr)
         code = 2
+    except CallbackError as err:
+        traceback.print_exception(err.__cause__ or err, file=sys.stderr)
+        print(f"error: {err}", file=sys.stderr)
+        code = 1
     except FlexlinkError as err:
         print(f"error: {err}", file=sys.stderr)
         code = 1
     finally:
         executor.shutdown()
-        if node is not None:
+        for node in nodes:
             stop = getattr(node, "stop", None)
             if callable(stop):
                 stop()
+        for node in nodes:
             try:
                 if rclpy.ok() and not flush_publishers(node):
-                    print(f"warning: a subscriber did not acknowledge everything within {FLUSH_TIMEOUT:g} s; "
-                          "what it had not received is lost with this process", file=sys.stderr)
+                    print(f"warning: a subscriber of {node.get_name()} did not acknowledge everything within "
+                          f"{FLUSH_TIMEOUT:g} s; what it had not received is lost with this process",
+                          file=sys.stderr)
             except KeyboardInterrupt:
                 print("warning: flushing the publishers interrupted by a second signal", file=sys.stderr)
             node.destroy_node()

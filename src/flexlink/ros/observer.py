@@ -15,9 +15,10 @@ from collections.abc import Callable, Iterable
 
 import rclpy
 from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.subscription import Subscription
+
+from flexlink.ros.executor import LeanExecutor
 
 MATCH_POLL = 0.02  # s: discovery has no callback in rclpy, so matching is polled
 
@@ -30,7 +31,7 @@ class ObserverNode:
         self._context = Context()
         rclpy.init(context=self._context)
         self.node = Node(name, namespace=namespace or None, context=self._context)
-        self._executor = SingleThreadedExecutor(context=self._context)
+        self._executor = LeanExecutor(context=self._context)
         self._executor.add_node(self.node)
         self._thread = threading.Thread(target=self._executor.spin, daemon=True)
 

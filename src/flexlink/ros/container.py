@@ -1,0 +1,79 @@
+"""Composition: several flexlink nodes in one process on one executor, as a ROS 2 component container.
+
+``python -m flexlink.ros.container PKG/EXE:NAME ... [--ros-args ...]`` runs the node class that package PKG
+registers for executable EXE (entry point group ``flexlink.components`` of the package's distribution,
+beside its ``console_scripts``) under the name NAME. The ``--ros-args`` apply to every node (a params file
+keyed by node name gives each its own parameters; ``-r __ns:=`` namespaces them all); each node gets its
+own ``__node`` remap. One process means one DDS participant and one executor: a sample from one node to
+another in the container costs no process switch (issue 8: 3x the lockstep throughput of one process per
+node, measured with trivial nodes). A node whose callback raises ends the container with exit 1, the
+traceback and ``node 'NAME' failed ...``, which the launcher reports (flexlink.ros.launcher).
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from functools import partial
+from importlib.metadata import entry_points
+
+from rclpy.node import Node
+
+from flexlink.errors import FlexlinkError
+from flexlink.ros.node_main import run_nodes
+
+GROUP = "flexlink.components"
+
+
+class ComponentError(FlexlinkError):
+    """A component could not be found or was named wrongly."""
+
+
+@dataclass(frozen=True)
+class Component:
+    package: str
+    executable: str
+    name: str
+
+    @classmethod
+    def parse(cls, text: str) -> Component:
+        pkg, sep, rest = text.partition("/")
+        exe, sep2, name = rest.partition(":")
+        if not (sep and sep2 and pkg and exe and name):
+            raise ComponentError(f"component {text!r}: expected PACKAGE/EXECUTABLE:NAME")
+        return cls(pkg, exe, name)
+
+    def __str__(self) -> str:
+        return f"{self.package}/{self.executable}:{self.name}"
+
+
+def component_class(package: str, executable: str) -> Callable[..., Node]:
+    """The node class ``package`` registers for ``executable`` in the ``flexlink.components`` group."""
+    found = [ep for ep in entry_points(group=GROUP) if ep.dist is not None
+             and ep.dist.name.replace("-", "_") == package]
+    for ep in found:
+        if ep.name == executable:
+            return ep.load()
+    raise ComponentError(
+        f"package {package!r} registers no component {executable!r} "
+        f"(has: {', '.join(sorted(ep.name for ep in found)) or 'none'})")
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv if argv is None else argv)
+    ros_at = argv.index("--ros-args") if "--ros-args" in argv else len(argv)
+    try:
+        components = [Component.parse(a) for a in argv[1:ros_at]]
+        if not components:
+            raise ComponentError("no components given (PACKAGE/EXECUTABLE:NAME ...)")
+        factories = [partial(component_class(c.package, c.executable),
+                             cli_args=["--ros-args", "-r", f"__node:={c.name}"]) for c in components]
+    except ComponentError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    return run_nodes(factories, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

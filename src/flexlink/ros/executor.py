@@ -1,0 +1,287 @@
+"""A lean single-threaded executor for flexlink's processes: one persistent wait set, direct dispatch.
+
+Why: rclpy's SingleThreadedExecutor rebuilds a wait set over every entity of every node on each wake (six
+parameter services per node, QoS event handlers, guard conditions) and wraps each callback in a Task; with
+four node processes on two cores that alone kept the graph below real time at 1 kHz (issue 8, measured with
+trivial nodes: 950 lockstep steps/s, 6 % of realtime deadlines met). This executor
+
+- builds one ``_rclpy.WaitSet`` sized for the nodes' entities, with their handles held (so no entity can be
+  destroyed while it is in the wait set), and rebuilds it only when the entity set changes: rclpy calls
+  :meth:`wake` whenever a node creates or destroys an entity, and :meth:`add_node` / :meth:`remove_node` do;
+- on each wake re-adds the held handles (rcl_wait clears the slots that were not ready), waits, and calls the
+  callbacks of what is ready directly: timers, subscriptions (typed and raw, every queued message), services,
+  clients, guard conditions and waitables (QoS event handlers); coroutine callbacks and futures' done
+  callbacks run as Tasks, as in rclpy;
+- lets a callback's exception end the spin, wrapped in :class:`CallbackError`, which names the node (a
+  container of several nodes says which one failed) and chains the original traceback;
+- never waits longer than ``max_wait`` s, so Python's signal handlers (run only between bytecodes, and the
+  wait is in C) take effect within that time.
+
+Callback groups are not consulted: one thread runs every callback, so nothing runs concurrently anyway.
+
+It relies on rclpy internals (``_rclpy.WaitSet``, the entity handles, ``Subscription._callback_type``,
+``Client.get_pending_request``, ``Waitable.add_to_wait_set``), as of rclpy 7.1.6 (Jazzy), pinned in
+requirements/runtime.txt; tests/nodes/test_executor.py pins the behaviour relied on. This is the only module
+that touches them.
+"""
+
+from __future__ import annotations
+
+import inspect
+import threading
+from contextlib import ExitStack
+from dataclasses import dataclass, field
+from typing import Any
+
+from rclpy.context import Context
+from rclpy.executors import (
+    ConditionReachedException,
+    Executor,
+    ExternalShutdownException,
+    ShutdownException,
+    TimeoutObject,
+)
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.node import Node
+from rclpy.subscription import Subscription
+from rclpy.task import Future, Task
+
+from flexlink.errors import FlexlinkError
+
+RCLPY_VERSION = "7.1.6"  # the rclpy whose internals this module uses (tests check the installed one)
+MAX_WAIT = 0.05  # s: the longest one wait lasts, so a signal is handled within about this time
+MAX_TAKE = 64  # messages taken from one subscription per wake: a flood cannot starve the rest
+
+
+class CallbackError(FlexlinkError):
+    """A node's callback raised: the spin ends; ``node`` names it, ``__cause__`` is the exception."""
+
+    def __init__(self, node: str, entity: str, exc: BaseException) -> None:
+        super().__init__(f"node {node!r} failed in a {entity} callback: {type(exc).__name__}: {exc}")
+        self.node = node
+
+
+@dataclass
+class _WaitSet:
+    """The persistent wait set and what its ready pointers dispatch to."""
+
+    handle: Any
+    stack: ExitStack
+    adds: list = field(default_factory=list)  # (add method name, handle) re-added on each wake
+    waitables: list = field(default_factory=list)  # (waitable, node)
+    subscriptions: dict = field(default_factory=dict)  # pointer -> (subscription, node)
+    timers: dict = field(default_factory=dict)
+    services: dict = field(default_factory=dict)
+    clients: dict = field(default_factory=dict)
+    guards: dict = field(default_factory=dict)  # pointer -> (guard condition, node or None)
+
+
+class LeanExecutor(Executor):
+    """Single-threaded executor with a persistent wait set (see the module docstring)."""
+
+    def __init__(self, *, context: Context | None = None, max_wait: float = MAX_WAIT) -> None:
+        super().__init__(context=context)
+        self.max_wait = max_wait
+        self._dirty = True
+        self._ws: _WaitSet | None = None
+        self._ws_lock = threading.Lock()  # the spin thread and shutdown() may both release the wait set
+        self.rebuilds = 0  # how often the wait set was built (tests check it is not per wake)
+
+    # --- entity set changes ----------------------------------------------------------------------------
+    def wake(self) -> None:
+        self._dirty = True
+        super().wake()
+
+    def add_node(self, node: Node) -> bool:
+        self._dirty = True
+        return super().add_node(node)
+
+    def remove_node(self, node: Node) -> None:
+        self._dirty = True
+        super().remove_node(node)
+
+    def shutdown(self, timeout_sec: float | None = None) -> bool:
+        done = super().shutdown(timeout_sec)
+        self._release()
+        return done
+
+    def _release(self) -> None:
+        with self._ws_lock:
+            if self._ws is not None:
+                self._ws.stack.close()
+                self._ws = None
+
+    def _build(self) -> _WaitSet:
+        self._release()
+        self._dirty = False
+        self.rebuilds += 1
+        stack = ExitStack()
+        ws_adds: list = []
+        maps: dict[str, dict] = {k: {} for k in ("subscription", "timer", "service", "client", "guard")}
+        waitables: list = []
+        counts = dict(subscription=0, guard=0, timer=0, client=0, service=0, event=0)
+
+        def hold(kind: str, entity: Any, node: Node | None) -> None:
+            handle = entity.handle
+            stack.enter_context(handle)
+            maps[kind][handle.pointer] = (entity, node)
+            ws_adds.append((f"add_{'guard_condition' if kind == 'guard' else kind}", handle))
+            counts[kind] += 1
+
+        try:
+            for node in self.get_nodes():
+                for kind, entities in (("subscription", node.subscriptions), ("timer", node.timers),
+                                       ("service", node.services), ("client", node.clients),
+                                       ("guard", node.guards)):
+                    for entity in entities:
+                        hold(kind, entity, node)
+                for waitable in node.waitables:
+                    stack.enter_context(waitable)
+                    n = waitable.get_num_entities()
+                    for kind, attr in (("subscription", "num_subscriptions"),
+                                       ("guard", "num_guard_conditions"), ("timer", "num_timers"),
+                                       ("client", "num_clients"), ("service", "num_services"),
+                                       ("event", "num_events")):
+                        counts[kind] += getattr(n, attr)
+                    waitables.append((waitable, node))
+            for guard in (self._guard, self._sigint_gc):
+                hold("guard", guard, None)
+            stack.enter_context(self._context.handle)
+            order = ("subscription", "guard", "timer", "client", "service", "event")
+            handle = _rclpy.WaitSet(*(counts[k] for k in order), self._context.handle)
+        except BaseException:
+            stack.close()
+            raise
+        ws = _WaitSet(handle, stack, ws_adds, waitables, maps["subscription"], maps["timer"],
+                      maps["service"], maps["client"], maps["guard"])
+        with self._ws_lock:
+            self._ws = ws
+        return ws
+
+    # --- spinning ----------------------------------------------------------------------------------------
+    def spin(self) -> None:
+        try:
+            while self._context.ok() and not self._is_shutdown:
+                self.spin_once()
+        finally:
+            self._release()
+
+    def spin_once(self, timeout_sec: float | None = None) -> None:
+        """Wait at most ``timeout_sec`` (None: ``max_wait``; bounded by it) and run every ready callback."""
+        try:
+            self._spin_once(timeout_sec)
+        except (ShutdownException, ConditionReachedException):
+            pass
+
+    def spin_once_until_future_complete(self, future: Future, timeout_sec: float | TimeoutObject | None = None
+                                        ) -> None:
+        future.add_done_callback(lambda _: self.wake())
+        if not future.done():
+            self.spin_once(timeout_sec.timeout if isinstance(timeout_sec, TimeoutObject) else timeout_sec)
+
+    def _spin_once(self, timeout_sec: float | None) -> None:
+        if self._is_shutdown:
+            raise ShutdownException()
+        self._run_tasks()
+        ws = self._ws if not self._dirty and self._ws is not None else self._build()
+        wait = self.max_wait if timeout_sec is None or timeout_sec < 0 else min(timeout_sec, self.max_wait)
+        handle = ws.handle
+        handle.clear_entities()
+        for add, h in ws.adds:
+            getattr(handle, add)(h)
+        for waitable, _ in ws.waitables:
+            waitable.add_to_wait_set(handle)
+        handle.wait(int(wait * 1e9))
+        if self._is_shutdown:
+            raise ShutdownException()
+        if not self._context.ok():
+            raise ExternalShutdownException()
+        with self._work_tracker:
+            self._dispatch(ws)
+        self._run_tasks()
+
+    def _live(self, entity: Any, node: Node | None, collection: str) -> bool:
+        """After a callback changed the entity set, skip entities that were removed from their node."""
+        return not self._dirty or node is None or entity in getattr(node, collection)
+
+    def _dispatch(self, ws: _WaitSet) -> None:
+        handle = ws.handle
+        for waitable, node in ws.waitables:
+            if waitable.is_ready(handle) and self._live(waitable, node, "waitables"):
+                data = waitable.take_data()
+                for future in waitable._futures:
+                    future._set_executor(self)
+                self._guarded(node, "waitable", waitable.execute, data)
+        for pointer in handle.get_ready_entities("timer"):
+            timer, node = ws.timers[pointer]
+            if self._live(timer, node, "timers") and timer.handle.is_timer_ready():
+                timer.handle.call_timer()
+                self._guarded(node, "timer", timer.callback)
+        for pointer in handle.get_ready_entities("subscription"):
+            sub, node = ws.subscriptions[pointer]
+            with_info = sub._callback_type is not Subscription.CallbackType.MessageOnly
+            for _ in range(MAX_TAKE):
+                if not self._live(sub, node, "subscriptions"):
+                    break
+                taken = sub.handle.take_message(sub.msg_type, sub.raw)
+                if taken is None:
+                    break
+                if with_info:
+                    self._guarded(node, "subscription", sub.callback, *taken)
+                else:
+                    self._guarded(node, "subscription", sub.callback, taken[0])
+        for pointer in handle.get_ready_entities("guard_condition"):
+            gc, node = ws.guards[pointer]
+            if node is not None and gc.callback is not None and self._live(gc, node, "guards"):
+                self._guarded(node, "guard condition", gc.callback)
+        for pointer in handle.get_ready_entities("service"):
+            srv, node = ws.services[pointer]
+            if not self._live(srv, node, "services"):
+                continue
+            request, header = srv.handle.service_take_request(srv.srv_type.Request)
+            if header is not None:
+                response = self._guarded(node, "service", srv.callback, request, srv.srv_type.Response())
+                if isinstance(response, srv.srv_type.Response):
+                    srv.send_response(response, header)
+        for pointer in handle.get_ready_entities("client"):
+            client, node = ws.clients[pointer]
+            if not self._live(client, node, "clients"):
+                continue
+            header, response = client.handle.take_response(client.srv_type.Response)
+            if header is None:
+                continue
+            try:
+                future = client.get_pending_request(header.request_id.sequence_number)
+            except KeyError:
+                continue  # the request was cancelled
+            future._set_executor(self)
+            future.set_result(response)
+
+    def _guarded(self, node: Node | None, entity: str, callback, *args):
+        """Call ``callback``; a coroutine runs as a Task; an exception ends the spin naming the node."""
+        try:
+            result = callback(*args)
+        except Exception as exc:
+            raise CallbackError(node.get_name() if node else "executor", entity, exc) from exc
+        if inspect.iscoroutine(result):
+            async def run(coro=result):
+                return await coro
+            task = Task(run, executor=self)
+            with self._tasks_lock:
+                self._tasks.append((task, None, node))
+            return None
+        return result
+
+    def _run_tasks(self) -> None:
+        if not self._tasks:
+            return
+        with self._tasks_lock:
+            tasks = list(self._tasks)
+        for task, _, node in tasks:
+            if not task.done() and not task.executing():
+                task()
+                exc = task.exception()
+                if exc is not None:
+                    raise CallbackError(node.get_name() if node else "executor", "task", exc) from exc
+        with self._tasks_lock:
+            self._tasks = [t for t in self._tasks if not t[0].done()]
