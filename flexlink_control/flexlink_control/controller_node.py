@@ -7,14 +7,15 @@ inputs the law needs (estimate and reference; for computed_torque joint_states a
 same stamp, so in lockstep the output depends on the samples only, not on their arrival order.
 
 Stale input: each joint_states sample that cannot be answered yet is checked. If a needed input is then
-older than ``stale_timeout`` on the node's clock (sim time under use_sim_time), the controller publishes
+older than ``stale_timeout`` relative to that state's stamp, the controller publishes
 zero torque stamped like the state, with ``stale = true`` in controller/status (throttled warning); it
 computes again as soon as matching fresh inputs arrive (after an outage of the estimate, the first state
 usually arrives before its estimate and is still answered with zero). Triggering on the state keeps the
 check going exactly while a plant or bridge is there to command, needs no timer, and never gives more
 than one command per stamp, so a lockstep plant is answered exactly once per state; in lockstep, where
 time stops with the inputs, lost input is a stall that the plant reports. Before the first sample of
-each needed input nothing is published.
+each needed input nothing is published. Ages are stamp differences, so the node reads no clock: it needs
+no use_sim_time in lockstep, and a node clock in another time domain cannot make every input look stale.
 
 Parameters: ``law`` and every law parameter (ROS name ``lambda`` is the core's ``lam``) are retunable;
 each change rebuilds the law from the current values (the laws are memoryless) and takes effect at the
@@ -183,9 +184,9 @@ class ControllerNode(Node):
         self._publish(ns, out, stale=False)
 
     def _check_stale(self, ns: int) -> None:
-        """Command zero torque, stamped ``ns``, if a needed input is older than stale_timeout."""
-        now, limit = self.get_clock().now().nanoseconds, seconds_to_ns(self.p["stale_timeout"])
-        stale = [(name, now - entry[0]) for name, entry in self._needed() if now - entry[0] > limit]
+        """Command zero torque, stamped ``ns``, if a needed input is older than stale_timeout at ``ns``."""
+        limit = seconds_to_ns(self.p["stale_timeout"])
+        stale = [(name, ns - entry[0]) for name, entry in self._needed() if ns - entry[0] > limit]
         if not stale or ns <= self._done_ns:
             return
         self.stale_count += 1

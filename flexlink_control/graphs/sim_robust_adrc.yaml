@@ -15,6 +15,13 @@ parameters:
   plant:
     ros__parameters:
       min_subscribers: 3  # eso, controller, trajectory subscribe joint_states before time starts
+  # eso, controller and trajectory are stamp-driven and read no clock: without use_sim_time they need no
+  # /clock subscription (three more takes and callbacks per sample: 20-40 % of the lockstep rate, measured)
+  eso:
+    ros__parameters: {use_sim_time: false}
+  trajectory:
+    ros__parameters: {use_sim_time: false}
   controller:
     ros__parameters:
+      use_sim_time: false
       law: robust_adrc

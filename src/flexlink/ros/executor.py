@@ -9,9 +9,13 @@ trivial nodes: 950 lockstep steps/s, 6 % of realtime deadlines met). This execut
   destroyed while it is in the wait set), and rebuilds it only when the entity set changes: rclpy calls
   :meth:`wake` whenever a node creates or destroys an entity, and :meth:`add_node` / :meth:`remove_node` do;
 - on each wake re-adds the held handles (rcl_wait clears the slots that were not ready), waits, and calls the
-  callbacks of what is ready directly: timers, subscriptions (typed and raw, every queued message), services,
-  clients, guard conditions and waitables (QoS event handlers); coroutine callbacks and futures' done
-  callbacks run as Tasks, as in rclpy;
+  callbacks of what is ready directly: timers, subscriptions (typed and raw), services,
+  clients, guard conditions and waitables; coroutine callbacks and futures' done callbacks run as Tasks, as
+  in rclpy;
+- polls the QoS event handlers (incompatible QoS or type, matched, deadline...: two or more per publisher
+  and subscription, 30 in the control container) in a second wait set every ``EVENT_POLL`` s instead of
+  waiting on them: they are reports, and re-adding them on every wake cost more than the control callbacks
+  (measured: about 70 us of each wake in the container, three wakes per sample);
 - lets a callback's exception end the spin, wrapped in :class:`CallbackError`, which names the node (a
   container of several nodes says which one failed) and chains the original traceback;
 - never waits longer than ``max_wait`` s, so Python's signal handlers (run only between bytecodes, and the
@@ -29,11 +33,13 @@ from __future__ import annotations
 
 import inspect
 import threading
+import time
 from contextlib import ExitStack
 from dataclasses import dataclass, field
 from typing import Any
 
 from rclpy.context import Context
+from rclpy.event_handler import EventHandler
 from rclpy.executors import (
     ConditionReachedException,
     Executor,
@@ -50,7 +56,7 @@ from flexlink.errors import FlexlinkError
 
 RCLPY_VERSION = "7.1.6"  # the rclpy whose internals this module uses (tests check the installed one)
 MAX_WAIT = 0.05  # s: the longest one wait lasts, so a signal is handled within about this time
-MAX_TAKE = 64  # messages taken from one subscription per wake: a flood cannot starve the rest
+EVENT_POLL = 0.1  # s between polls of the QoS event handlers
 
 
 class CallbackError(FlexlinkError):
@@ -67,8 +73,10 @@ class _WaitSet:
 
     handle: Any
     stack: ExitStack
-    adds: list = field(default_factory=list)  # (add method name, handle) re-added on each wake
-    waitables: list = field(default_factory=list)  # (waitable, node)
+    events: Any  # the second wait set, of the QoS event handlers (None without any)
+    adds: list = field(default_factory=list)  # (bound add method, handle) re-added on each wake
+    waitables: list = field(default_factory=list)  # (waitable, node) waited on
+    event_handlers: list = field(default_factory=list)  # (event handler, node) polled
     subscriptions: dict = field(default_factory=dict)  # pointer -> (subscription, node)
     timers: dict = field(default_factory=dict)
     services: dict = field(default_factory=dict)
@@ -84,6 +92,7 @@ class LeanExecutor(Executor):
         self.max_wait = max_wait
         self._dirty = True
         self._ws: _WaitSet | None = None
+        self._next_event_poll = 0.0
         self._ws_lock = threading.Lock()  # the spin thread and shutdown() may both release the wait set
         self.rebuilds = 0  # how often the wait set was built (tests check it is not per wake)
 
@@ -119,6 +128,7 @@ class LeanExecutor(Executor):
         ws_adds: list = []
         maps: dict[str, dict] = {k: {} for k in ("subscription", "timer", "service", "client", "guard")}
         waitables: list = []
+        handlers: list = []
         counts = dict(subscription=0, guard=0, timer=0, client=0, service=0, event=0)
 
         def hold(kind: str, entity: Any, node: Node | None) -> None:
@@ -137,6 +147,9 @@ class LeanExecutor(Executor):
                         hold(kind, entity, node)
                 for waitable in node.waitables:
                     stack.enter_context(waitable)
+                    if isinstance(waitable, EventHandler):
+                        handlers.append((waitable, node))
+                        continue
                     n = waitable.get_num_entities()
                     for kind, attr in (("subscription", "num_subscriptions"),
                                        ("guard", "num_guard_conditions"), ("timer", "num_timers"),
@@ -149,11 +162,13 @@ class LeanExecutor(Executor):
             stack.enter_context(self._context.handle)
             order = ("subscription", "guard", "timer", "client", "service", "event")
             handle = _rclpy.WaitSet(*(counts[k] for k in order), self._context.handle)
+            events = _rclpy.WaitSet(0, 0, 0, 0, 0, len(handlers), self._context.handle) if handlers else None
         except BaseException:
             stack.close()
             raise
-        ws = _WaitSet(handle, stack, ws_adds, waitables, maps["subscription"], maps["timer"],
-                      maps["service"], maps["client"], maps["guard"])
+        ws = _WaitSet(handle, stack, events, [(getattr(handle, add), h) for add, h in ws_adds], waitables,
+                      handlers, maps["subscription"], maps["timer"], maps["service"], maps["client"],
+                      maps["guard"])
         with self._ws_lock:
             self._ws = ws
         return ws
@@ -188,7 +203,7 @@ class LeanExecutor(Executor):
         handle = ws.handle
         handle.clear_entities()
         for add, h in ws.adds:
-            getattr(handle, add)(h)
+            add(h)
         for waitable, _ in ws.waitables:
             waitable.add_to_wait_set(handle)
         handle.wait(int(wait * 1e9))
@@ -198,7 +213,27 @@ class LeanExecutor(Executor):
             raise ExternalShutdownException()
         with self._work_tracker:
             self._dispatch(ws)
+            now = time.monotonic()
+            if ws.events is not None and now >= self._next_event_poll:
+                self._next_event_poll = now + EVENT_POLL
+                self._poll_events(ws)
         self._run_tasks()
+
+    def _poll_events(self, ws: _WaitSet) -> None:
+        events = ws.events
+        events.clear_entities()
+        for handler, _ in ws.event_handlers:
+            handler.add_to_wait_set(events)
+        events.wait(0)
+        self._run_waitables(events, ws.event_handlers)
+
+    def _run_waitables(self, handle: Any, waitables: list) -> None:
+        for waitable, node in waitables:
+            if waitable.is_ready(handle) and self._live(waitable, node, "waitables"):
+                data = waitable.take_data()
+                for future in waitable._futures:
+                    future._set_executor(self)
+                self._guarded(node, "waitable", waitable.execute, data)
 
     def _live(self, entity: Any, node: Node | None, collection: str) -> bool:
         """After a callback changed the entity set, skip entities that were removed from their node."""
@@ -206,12 +241,8 @@ class LeanExecutor(Executor):
 
     def _dispatch(self, ws: _WaitSet) -> None:
         handle = ws.handle
-        for waitable, node in ws.waitables:
-            if waitable.is_ready(handle) and self._live(waitable, node, "waitables"):
-                data = waitable.take_data()
-                for future in waitable._futures:
-                    future._set_executor(self)
-                self._guarded(node, "waitable", waitable.execute, data)
+        if ws.waitables:
+            self._run_waitables(handle, ws.waitables)
         for pointer in handle.get_ready_entities("timer"):
             timer, node = ws.timers[pointer]
             if self._live(timer, node, "timers") and timer.handle.is_timer_ready():
@@ -219,17 +250,17 @@ class LeanExecutor(Executor):
                 self._guarded(node, "timer", timer.callback)
         for pointer in handle.get_ready_entities("subscription"):
             sub, node = ws.subscriptions[pointer]
-            with_info = sub._callback_type is not Subscription.CallbackType.MessageOnly
-            for _ in range(MAX_TAKE):
-                if not self._live(sub, node, "subscriptions"):
-                    break
-                taken = sub.handle.take_message(sub.msg_type, sub.raw)
-                if taken is None:
-                    break
-                if with_info:
-                    self._guarded(node, "subscription", sub.callback, *taken)
-                else:
-                    self._guarded(node, "subscription", sub.callback, taken[0])
+            if not self._live(sub, node, "subscriptions"):
+                continue
+            # one message per wake, as rclpy's executors: a subscription with more queued is ready again
+            # at once, and a second take would mostly find nothing (a failed take costs half a good one)
+            taken = sub.handle.take_message(sub.msg_type, sub.raw)
+            if taken is None:
+                continue
+            if sub._callback_type is Subscription.CallbackType.MessageOnly:
+                self._guarded(node, "subscription", sub.callback, taken[0])
+            else:
+                self._guarded(node, "subscription", sub.callback, *taken)
         for pointer in handle.get_ready_entities("guard_condition"):
             gc, node = ws.guards[pointer]
             if node is not None and gc.callback is not None and self._live(gc, node, "guards"):
