@@ -7,9 +7,11 @@ sample) and ``hardware_bridge/status`` (flexlink_msgs/BridgeStatus) every sample
 ``hardware_bridge/reset`` (std_srvs/Trigger: clears a latched fault); refusals say why
 (flexlink.hw.safety). The core loop, observer and rules are in flexlink.hw.bridge.
 
-Threads: a dedicated loop thread blocks on the board's sample clock and does read -> estimate -> safety
--> write -> publish, so the 1 kHz loop does not wait for the executor; the executor thread delivers
-commands and service requests, stamped with the same monotonic clock.
+Threads: a dedicated loop thread blocks on the board's sample clock (absolute sample deadlines: the
+virtual board's own pacing, the card's hardware clock) and does read -> estimate -> safety -> write ->
+publish, so the 1 kHz loop does not wait for the executor; it takes ``thread_priority``, ``cpu_affinity``
+and ``lock_memory`` (flexlink.rt; a single warning if the machine refuses one). The executor thread
+delivers commands and service requests, stamped with the same monotonic clock.
 
 Run: the node starts disarmed at 0 V and streams the sensors at once. It starts its run when the graph is
 connected (``min_subscribers`` on joint_states, a torque_command publisher); joint_states is published
@@ -49,6 +51,7 @@ from flexlink.ros.convert import header, joint_names, joint_state
 from flexlink.ros.node_main import run_node
 from flexlink.ros.params import declare_specs
 from flexlink.ros.qos import CONTROL_QOS, INPUT_QOS
+from flexlink.rt import RT_PARAMS, RealtimeSettings, apply_realtime, problems_message
 from flexlink_msgs.msg import BridgeStatus
 
 NODE_PARAMS: tuple[ParamSpec, ...] = (
@@ -86,7 +89,7 @@ NODE_PARAMS: tuple[ParamSpec, ...] = (
         "board only: on the rig arming is a deliberate act)",
     ),
 )
-BRIDGE_PARAMS = CORE_PARAMS + NODE_PARAMS
+BRIDGE_PARAMS = CORE_PARAMS + NODE_PARAMS + RT_PARAMS
 LIMIT_NAMES = frozenset(Limits.__dataclass_fields__)
 # the gauge offset (calibrated at rest) and the limits; the rest shapes the observer, fixed at start
 RUNTIME = frozenset({"gauge_offset"}) | LIMIT_NAMES
@@ -101,6 +104,7 @@ class BridgeNode(Node):
         super().__init__("hardware_bridge", **kwargs)
         self.p = declare_specs(self, BRIDGE_PARAMS, read_only=READ_ONLY, check=_check, apply=self._apply)
         p = self.p
+        self._rt = RealtimeSettings.of(p)  # refuses a bad cpu_affinity at start-up
         self.bridge: Bridge = make_bridge(dict(p))
         self._names = joint_names(p["modes"])
         self._system = Clock(clock_type=ClockType.SYSTEM_TIME)
@@ -176,6 +180,9 @@ class BridgeNode(Node):
     # --- the loop (its own thread) ----------------------------------------------------------------------
     def _loop(self) -> None:
         code = 0
+        problems = apply_realtime(self._rt)
+        if problems:
+            self.get_logger().warning(problems_message(problems))
         try:
             self.bridge.start()
             block = -1

@@ -14,11 +14,14 @@ deadlock the run. Then, per period k:
 - lockstep: stamps are the simulation time t_k = k h. Publish /clock(t_k) and joint_states(t_k), wait
   for the one torque_command computed from it (exactly one is in flight, so arrival order matches),
   integrate to t_k+1. Deterministic; the other nodes run on /clock (use_sim_time).
-- realtime: a 1 kHz steady-clock timer integrates with the latest command held (ZOH) and stamps each
-  sample with the system time at which it is published, as the hardware bridge does (the other nodes run
-  on system time). A state whose controller/status did not arrive before the next tick is a missed
-  deadline; state-to-status latency is measured; periods integrated while the timer was late (the
-  simulation time k h is kept on the wall clock) are overruns, without a published sample.
+- realtime: a loop thread (flexlink.rt.PeriodicLoop) wakes at the absolute deadlines t0 + k h of the
+  monotonic clock, integrates with the latest command held (ZOH) and stamps each sample with the system
+  time at which it is published, as the hardware bridge does (the other nodes run on system time). A state
+  whose controller/status did not arrive before the next deadline is a missed deadline; state-to-status
+  latency is measured; periods integrated while the loop was late (the simulation time k h is kept on the
+  wall clock) are overruns, without a published sample. The loop thread takes ``thread_priority``,
+  ``cpu_affinity`` and ``lock_memory`` (flexlink.rt); commands and parameter changes arrive on the
+  executor thread, and a lock keeps them from interleaving with a period's integration.
 
 The plant's own clock: its stamps come from the simulation (lockstep) or the system clock (realtime)
 and its timers use the steady clock, so ``use_sim_time`` only changes the stamps of its log messages.
@@ -30,6 +33,7 @@ import array
 import json
 import math
 import sys
+import threading
 import time
 
 import numpy as np
@@ -51,6 +55,7 @@ from flexlink.ros.convert import header, joint_names, joint_state, seconds_to_ns
 from flexlink.ros.node_main import run_node
 from flexlink.ros.params import declare_specs
 from flexlink.ros.qos import CLOCK_QOS, CONTROL_QOS, INPUT_QOS, SUMMARY_QOS
+from flexlink.rt import RT_PARAMS, PeriodicLoop, RealtimeSettings, problems_message
 from flexlink.sim import SIM_PARAMS
 from flexlink_msgs.msg import ControllerStatus
 
@@ -67,7 +72,7 @@ NODE_PARAMS: tuple[ParamSpec, ...] = (
               "(eso, controller, trajectory)", low=0),
 )
 PLANT_PARAMS: tuple[ParamSpec, ...] = (
-    ARM_PARAMS + tuple(s for s in SIM_PARAMS if s.name != "duration") + NODE_PARAMS
+    ARM_PARAMS + tuple(s for s in SIM_PARAMS if s.name != "duration") + NODE_PARAMS + RT_PARAMS
 )
 RUNTIME = frozenset({"Mc", "Ic", "rc", "disturbance_std", "noise_std", "torque_limit", "max_abs_torque"})
 READ_ONLY = tuple(s.name for s in PLANT_PARAMS if s.name not in RUNTIME)
@@ -138,7 +143,9 @@ class PlantNode(Node):
         self.create_subscription(ControllerStatus, "controller/status", self._on_status, INPUT_QOS)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._watchdog = self.create_timer(0.1, self._watch, clock=steady)
-        self._ticker = None
+        self._rt = RealtimeSettings.of(p)  # refuses a bad cpu_affinity at start-up
+        self._loop: PeriodicLoop | None = None
+        self._lock = threading.RLock()  # one period's integration vs a payload change or a command
         self.done = Future()
 
         self.phase = "graph"  # graph -> closing (state 0 out, no command yet) -> running -> done
@@ -164,7 +171,8 @@ class PlantNode(Node):
     def _apply(self, changes: dict, merged: dict) -> None:
         payload = {k: changes[k] for k in PAYLOAD if k in changes}
         if payload:
-            self.plant.set_payload(**payload)  # ParameterError / ModelError refuse the change
+            with self._lock:
+                self.plant.set_payload(**payload)  # ParameterError / ModelError refuse the change
             self.get_logger().info(f"payload changed at t = {self.plant.t:.3f} s: {payload}")
 
     # --- start and watchdog (steady clock, 10 Hz) -----------------------------------------------------
@@ -209,9 +217,10 @@ class PlantNode(Node):
         self._since = self._last_publish = time.monotonic()
         self._stamp_ns = ns
         if not self._lockstep:
-            self._sent[ns] = (k, self._last_publish)
-            if len(self._sent) > SENT_KEPT:
-                del self._sent[next(iter(self._sent))]
+            with self._lock:
+                self._sent[ns] = (k, self._last_publish)
+                if len(self._sent) > SENT_KEPT:
+                    del self._sent[next(iter(self._sent))]
         self.stats["samples"] += 1
         stamp = to_time(ns)
         self._clock_pub.publish(ClockMsg(clock=stamp))
@@ -267,34 +276,46 @@ class PlantNode(Node):
         else:
             self._hold = tau
             self._answered = 0
-            steady = Clock(clock_type=ClockType.STEADY_TIME)
-            self._ticker = self.create_timer(self.p["h"], self._tick, clock=steady)
+            self._loop = PeriodicLoop(self.p["h"], self._tick, self._rt, name="plant-loop",
+                                      on_problems=self._rt_problems)
+            self._loop.start()
+            self._wall_start = self._loop.start_time
+
+    def _rt_problems(self, problems) -> None:
+        self.get_logger().warning(problems_message(problems))
 
     def _on_status(self, msg: ControllerStatus) -> None:
         if self._lockstep or self.phase != "running":
             return
-        sent = self._sent.pop(to_ns(msg.header.stamp), None)
+        with self._lock:
+            sent = self._sent.pop(to_ns(msg.header.stamp), None)
         if sent is not None:
             k, wall = sent
             self.latencies.append(time.monotonic() - wall)
             if k == self.plant.steps:
                 self._answered = k
 
-    def _tick(self) -> None:
+    def _tick(self, k: int, periods: int) -> bool:
+        """Deadline ``k`` of the loop thread: ``periods`` since the last one (> 1 after an overrun)."""
         if self._answered != self.plant.steps:
             self.stats["deadline_misses"] += 1
         if self._final is not None and self.plant.steps >= self._final:
             self._finish(0)
-            return
-        due = int((time.monotonic() - self._wall_start) / self.p["h"])
-        periods = max(1, due - self.plant.steps)
+            return False
         if self._final is not None:
             periods = min(periods, self._final - self.plant.steps)
         self.stats["overruns"] += periods - 1
-        for _ in range(periods):
-            if not self._advance(self._hold):
-                return
+        with self._lock:
+            for _ in range(periods):
+                if not self._advance(self._hold):
+                    return False
         self._publish_state()
+        return True
+
+    def stop(self) -> None:
+        """End the realtime loop thread (run_nodes calls it when spinning ends)."""
+        if self._loop is not None:
+            self._loop.stop()
 
     # --- end of run -----------------------------------------------------------------------------------------
     def summary(self) -> dict:
@@ -311,8 +332,6 @@ class PlantNode(Node):
             return
         self.phase = "done"
         self._waiting = False
-        if self._ticker is not None:
-            self._ticker.cancel()
         summary = self.summary()
         self.get_logger().info("run summary " + json.dumps(summary))
         status = DiagnosticStatus(

@@ -5,7 +5,6 @@ Benchmarks report; they never fail on a slow machine. Each comparison measures i
 
 from __future__ import annotations
 
-import io
 import json
 import os
 import subprocess
@@ -80,25 +79,77 @@ def bench_step_cost() -> None:
     )
 
 
-def graph_summary(mode: str, duration: float) -> dict:
-    """Run sim_robust_adrc through the launcher and return the plant's end-of-run summary.
+def cpu_ticks(pid: int) -> int:
+    """utime + stime of a process [clock ticks]."""
+    with open(f"/proc/{pid}/stat") as handle:
+        fields = handle.read().rsplit(")", 1)[1].split()
+    return int(fields[11]) + int(fields[12])
 
-    A run that ends early (the plant stops with an error, e.g. an unstable loop) still yields its summary,
-    with ``completed`` false and the reason, so the figures are reported rather than lost.
-    """
-    from flexlink.ros.launcher import Launch, load_graph
 
-    out = io.StringIO()
-    with Launch(load_graph("sim_robust_adrc"), mode, duration, out=out) as launch:
-        result = launch.wait(timeout=600)
-    for line in out.getvalue().splitlines():
-        if "run summary " in line:
-            summary = json.loads(line.split("run summary ", 1)[1])
-            summary["completed"] = result.returncode == 0
-            if result.returncode != 0:
-                summary["failure"] = result.message.splitlines()[0]
-            return summary
-    raise RuntimeError(f"the plant printed no run summary: {result.message}")
+class Run:
+    """``flexlink launch`` in a subprocess: its output, the per-process CPU of the graph while it runs."""
+
+    def __init__(self, *args: str) -> None:
+        self.popen = subprocess.Popen(
+            [str(Path(sys.executable).with_name("flexlink")), "launch", *args],
+            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        )
+        self.lines: list[str] = []
+        self._cpu: dict[str, tuple[float, int]] = {}
+        self.cpu_ms_per_s: dict[str, float] = {}
+
+    def _children(self) -> dict[str, int]:
+        """Process name (as the launcher prefixes its output) -> pid, for the launcher's children."""
+        out = {}
+        for task in Path(f"/proc/{self.popen.pid}/task").iterdir():
+            for pid in (task / "children").read_text().split():
+                argv = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+                names = [a.decode().split("__node:=")[1] for a in argv if a.startswith(b"__node:=")]
+                comps = [a.decode().rsplit(":", 1)[1] for a in argv if b"/" in a and b":" in a
+                         and not a.startswith(b"/")]
+                out["+".join(comps) if comps else (names[0] if names else pid)] = int(pid)
+        return out
+
+    def wait(self, mark_after: str, timeout: float = 900) -> int:
+        """Read the output to the end; CPU is sampled from the line containing ``mark_after`` to 2 s
+        before the end of the run (``--duration``) as the difference of /proc counters."""
+        assert self.popen.stdout is not None
+        marked = False
+        for line in self.popen.stdout:
+            self.lines.append(line)
+            if not marked and mark_after in line:
+                marked = True
+                now = time.monotonic()
+                self._cpu = {name: (now, cpu_ticks(pid)) for name, pid in self._children().items()}
+            if marked and "run summary" in line and not self.cpu_ms_per_s:
+                tick = os.sysconf("SC_CLK_TCK")
+                for name, pid in self._children().items():
+                    if name in self._cpu:
+                        t0, c0 = self._cpu[name]
+                        self.cpu_ms_per_s[name] = (cpu_ticks(pid) - c0) / tick * 1e3 / (time.monotonic() - t0)
+        return self.popen.wait(timeout=timeout)
+
+    def summary(self, node: str) -> dict:
+        for line in self.lines:
+            if f"[{node}]: run summary " in line:
+                return json.loads(line.split("run summary ", 1)[1])
+        raise RuntimeError(f"{node} printed no run summary:\n{''.join(self.lines[-40:])}")
+
+
+def lockstep_factor(layout: str) -> tuple[float, dict, dict]:
+    run = Run("sim_robust_adrc", "--mode", "lockstep", "--duration", "20", "--layout", layout)
+    code = run.wait("loop closed: time starts")
+    summary = run.summary("plant")
+    return summary["realtime_factor"] if code == 0 else 0.0, summary, run.cpu_ms_per_s
+
+
+def bench_lockstep() -> None:
+    factor, summary, cpu = lockstep_factor("graph")
+    baseline, _, cpu_processes = lockstep_factor("processes")
+    emit("lockstep_realtime_factor", factor, "sim s / wall s", goal=">= 2.5 (shipped layout)",
+         layout="plant + container(eso, controller, trajectory)", latency_ms_p50=summary["latency_ms_p50"],
+         cpu_ms_per_s=cpu, baseline=baseline, baseline_layout="one process per node",
+         baseline_goal=">= 1.5", baseline_cpu_ms_per_s=cpu_processes)
 
 
 def dds_hops_p99(samples: int = 5000) -> float:
@@ -121,93 +172,111 @@ def dds_hops_p99(samples: int = 5000) -> float:
     return json.loads(done.stdout.strip().splitlines()[-1])["p99_ms"]
 
 
-def bench_lockstep() -> None:
-    summary = graph_summary("lockstep", 10.0)
-    emit(
-        "lockstep_realtime_factor",
-        summary["realtime_factor"],
-        "sim s / wall s",
-        goal=">= 2",
-        latency_ms_p50=summary["latency_ms_p50"],
-    )
+def _bag_counts(bag: Path) -> tuple[dict[str, int], int | None]:
+    """Messages per topic, and the joint_states the plant says it published (its summary in the bag)."""
+    from flexlink.bag import open_reader, typestore
+
+    reader = open_reader(bag)
+    try:
+        counts = {c.topic: c.msgcount for c in reader.connections}
+        diag = [c for c in reader.connections if c.topic.endswith("diagnostics")]
+        published = None
+        for conn, _, data in reader.messages(connections=diag):
+            values = typestore().deserialize_cdr(data, conn.msgtype).status[0].values
+            published = int(next(v.value for v in values if v.key == "samples"))
+    finally:
+        reader.close()
+    return counts, published
 
 
 def bench_realtime() -> None:
-    summary = graph_summary("realtime", 60.0)
-    periods = summary["steps"]
-    emit(
-        "realtime_deadline_hit_rate",
-        1.0 - summary["deadline_misses"] / periods,
-        "fraction",
-        goal=">= 0.999",
-        periods=periods,
-        misses=summary["deadline_misses"],
-        overruns=summary["overruns"],
-        completed=summary["completed"],
-        sim_seconds=summary["sim_time"],
-        **({"failure": summary["failure"]} if "failure" in summary else {}),
-    )
-    baseline = dds_hops_p99()
-    emit(
-        "loop_latency_p99_vs_dds",
-        summary["latency_ms_p99"],
-        "ms",
-        baseline=baseline,
-        ratio=summary["latency_ms_p99"] / baseline,
-        goal="ratio <= 1.5",
-    )
-
-
-def bench_recorder() -> None:
-    """Realtime run, everything recorded: joint_states the plant says it published (its run summary, which
-    the bag holds on /diagnostics) minus joint_states in the bag is the recorder's exact loss."""
-    import re
+    """60 s realtime run of the shipped graph with the recorder on: deadlines, latency, recorder loss, CPU;
+    then the same without the recorder (what the recorder costs)."""
     import tempfile
-
-    from flexlink.bag import open_reader, typestore
 
     with tempfile.TemporaryDirectory() as tmp:
         bag = Path(tmp) / "realtime"
-        done = subprocess.run(
-            [
-                str(Path(sys.executable).with_name("flexlink")),
-                "launch",
-                "sim_robust_adrc",
-                "--mode",
-                "realtime",
-                "--duration",
-                "60",
-                "--record",
-                str(bag),
-            ],
-            capture_output=True,
-            text=True,
-            timeout=900,
-        )
-        missing = re.search(r"missing in total: (\d+)", done.stderr)
-        reader = open_reader(bag)
-        try:
-            counts = {c.topic: c.msgcount for c in reader.connections}
-            diag = [c for c in reader.connections if c.topic.endswith("diagnostics")]
-            published = None
-            for conn, _, data in reader.messages(connections=diag):
-                values = typestore().deserialize_cdr(data, conn.msgtype).status[0].values
-                published = int(next(v.value for v in values if v.key == "samples"))
-        finally:
-            reader.close()
-        if published is None or missing is None:
-            raise RuntimeError(f"recorded realtime run left no plant summary: {done.stderr[-2000:]}")
-        emit(
-            "recorder_lost_messages",
-            published - counts["/joint_states"],
-            "messages",
-            goal="0",
-            topic="/joint_states",
-            published=published,
-            run_completed=done.returncode == 0,
-            recorded=counts["/joint_states"],
-            other_topics_missing=int(missing.group(1)),
-        )
+        run = Run("sim_robust_adrc", "--mode", "realtime", "--duration", "60", "--record", str(bag))
+        code = run.wait("loop closed: time starts")
+        summary = run.summary("plant")
+        counts, published = _bag_counts(bag)
+    periods = summary["steps"]
+    emit("realtime_deadline_hit_rate", 1.0 - summary["deadline_misses"] / periods, "fraction",
+         goal=">= 0.999 (recorder on)", periods=periods, misses=summary["deadline_misses"],
+         overruns=summary["overruns"], completed=code == 0, latency_ms_p50=summary["latency_ms_p50"],
+         latency_ms_p99=summary["latency_ms_p99"], latency_ms_max=summary["latency_ms_max"],
+         latency_goal="p99 <= 1.0 ms, max <= 5 ms", cpu_ms_per_s=run.cpu_ms_per_s)
+    emit("recorder_lost_messages", (published or 0) - counts.get("/joint_states", 0), "messages", goal="0",
+         topic="/joint_states", published=published, recorded=counts.get("/joint_states", 0))
+    quiet = Run("sim_robust_adrc", "--mode", "realtime", "--duration", "60")
+    quiet_code = quiet.wait("loop closed: time starts")
+    q = quiet.summary("plant")
+    emit("realtime_deadline_hit_rate_no_recorder", 1.0 - q["deadline_misses"] / q["steps"], "fraction",
+         misses=q["deadline_misses"], completed=quiet_code == 0, latency_ms_p99=q["latency_ms_p99"],
+         latency_ms_max=q["latency_ms_max"], cpu_ms_per_s=quiet.cpu_ms_per_s)
+    baseline = dds_hops_p99()
+    emit("loop_latency_p99_vs_dds", summary["latency_ms_p99"], "ms", baseline=baseline,
+         ratio=summary["latency_ms_p99"] / baseline, goal="ratio <= 1.5")
+
+
+def _statuses(bag: Path) -> list:
+    from rclpy.serialization import deserialize_message
+
+    from flexlink.bag import open_reader
+    from flexlink_msgs.msg import BridgeStatus
+
+    reader = open_reader(bag)
+    try:
+        conns = [c for c in reader.connections if c.topic == "/hardware_bridge/status"]
+        return [deserialize_message(bytes(d), BridgeStatus) for _, _, d in reader.messages(connections=conns)]
+    finally:
+        reader.close()
+
+
+def bench_virtual_rig() -> None:
+    """The virtual rig at 1 kHz, 60 s recorded: command rate and age at the bridge, timeouts after the first
+    arm; then the control container SIGKILLed mid-run: 0 V within command_timeout + 1 period of the last
+    command (the bridge's command_age at its first unarmed status), held to the end."""
+    import signal
+    import tempfile
+
+    import numpy as np
+
+    with tempfile.TemporaryDirectory() as tmp:
+        bag = Path(tmp) / "virtual"
+        run = Run("virtual_robust_adrc", "--duration", "60", "--record", str(bag))
+        code = run.wait("armed")
+        bridge = run.summary("hardware_bridge")
+        st = _statuses(bag)
+        first = next(i for i, m in enumerate(st) if m.armed)
+        after = st[first:]
+        timeouts = sum(1 for a, b in zip(after, after[1:], strict=False) if a.armed and b.watchdog_expired)
+        ages = np.array([m.command_age for m in after if m.armed]) * 1e3
+        armed_s = len(ages) * 1e-3
+        emit("virtual_rig_commands_per_s", bridge["commands"] / 60.0, "1/s", goal=">= 990",
+             completed=code == 0, timeouts_after_first_arm=timeouts, timeouts_goal="0",
+             command_age_ms_p99=float(np.percentile(ages, 99)), command_age_goal="p99 <= 2 ms",
+             command_age_ms_max=float(ages.max()), armed_seconds=armed_s,
+             command_gap_ms_p99=bridge["command_gap_ms_p99"], samples_missed=bridge["samples_missed"],
+             cpu_ms_per_s=run.cpu_ms_per_s)
+
+        bag = Path(tmp) / "killed"
+        kill = Run("virtual_robust_adrc", "--record", str(bag))
+        assert kill.popen.stdout is not None
+        for line in kill.popen.stdout:
+            kill.lines.append(line)
+            if "armed" in line:
+                break
+        time.sleep(5.0)  # into the move (t0 = 3 s after the first sample)
+        control = kill._children()["eso+controller+trajectory"]
+        os.kill(control, signal.SIGKILL)
+        kill.wait("never")
+        st = _statuses(bag)
+        last_armed = max(i for i, m in enumerate(st) if m.armed)
+        zero = st[last_armed + 1]
+        held = all(m.voltage_applied == 0.0 and not m.armed for m in st[last_armed + 1:])
+        emit("virtual_rig_zero_volts_after_kill_ms", zero.command_age * 1e3, "ms", goal="<= 15",
+             held_to_the_end=held, watchdog_expired=zero.watchdog_expired)
 
 
 def bench_analysis_10min() -> None:
@@ -221,7 +290,7 @@ BENCHMARKS = {
     "step_cost": bench_step_cost,
     "lockstep": bench_lockstep,
     "realtime": bench_realtime,
-    "recorder": bench_recorder,
+    "virtual_rig": bench_virtual_rig,
     "analysis": bench_analysis_10min,
 }
 

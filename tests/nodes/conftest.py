@@ -1,10 +1,12 @@
 """Harness of the node tests: real rclpy nodes over real DDS, in-process or as subprocesses.
 
 In-process: each test gets its own rclpy Context on a ROS_DOMAIN_ID reserved by domain_coordinator,
-with discovery limited to localhost; every node spins in its own SingleThreadedExecutor on its own
-thread, like a node in its own process. (One MultiThreadedExecutor for all nodes was measured here at
-~12 ms per lockstep step with a p99 of 200 ms, against ~4 ms for executor-per-node: rclpy rebuilds the
-wait set of every node it serves on each wake-up, and its thread pool adds hand-offs.) Tests wait on
+with discovery limited to localhost; every node spins in its own executor on its own thread, like a node
+in its own process: flexlink's LeanExecutor, what the node processes use (``Ros.executor_class``; the
+executor tests switch it to rclpy's SingleThreadedExecutor to compare). (One MultiThreadedExecutor for all
+nodes was measured here at ~12 ms per lockstep step with a p99 of 200 ms, against ~4 ms for
+executor-per-node: rclpy rebuilds the wait set of every node it serves on each wake-up, and its thread
+pool adds hand-offs.) Tests wait on
 conditions (``ros.wait_for``) with generous timeouts, never on fixed sleeps. Teardown order:
 executor.shutdown(), join the spin thread, destroy the node; then context.try_shutdown().
 
@@ -30,7 +32,6 @@ from procs import Proc
 from rcl_interfaces.msg import Log
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
@@ -39,6 +40,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 
+from flexlink.ros.executor import LeanExecutor
 from flexlink.ros.qos import CLOCK_QOS, CONTROL_QOS
 from flexlink_control.controller_node import ControllerNode
 from flexlink_control.eso_node import EsoNode
@@ -92,20 +94,22 @@ def executable(pkg: str, exe: str) -> Path:
 class Ros:
     """One test's ROS world: context, domain, executor thread, nodes and processes."""
 
+    executor_class: type = LeanExecutor
+
     def __init__(self, context: Context, domain: int) -> None:
         self.context = context
         self.domain = domain
         self.env = {**os.environ, "ROS_DOMAIN_ID": str(domain), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
         self.env.pop("_ROS_WHEELS_BOOTSTRAP_COMPLETE", None)
         self.procs: list[Proc] = []
-        self._spinners: dict[Node, tuple[SingleThreadedExecutor, threading.Thread]] = {}
+        self._spinners: dict[Node, tuple[Any, threading.Thread]] = {}
         self.helper = self.add(Node("test_helper", context=context))
         self._clients: dict[str, AsyncParameterClient] = {}
 
     # --- nodes ----------------------------------------------------------------------------------------
     def add(self, node: Node) -> Node:
         """Spin ``node`` in its own executor thread."""
-        executor = SingleThreadedExecutor(context=self.context)
+        executor = self.executor_class(context=self.context)
         executor.add_node(node)
         thread = threading.Thread(target=executor.spin, name=f"spin-{node.get_name()}", daemon=True)
         thread.start()

@@ -19,13 +19,19 @@ from rclpy.serialization import deserialize_message
 from flexlink.bag import open_reader
 from flexlink.ros.launcher import resolve_graph
 from flexlink.ros.qos import CONTROL_QOS
+from flexlink_hw.bridge_node import BRIDGE_PARAMS
 from flexlink_msgs.msg import BridgeStatus, Reference
 
 GRAPH = yaml.safe_load(resolve_graph("virtual_robust_adrc").read_text())["parameters"]
-BRIDGE = GRAPH["hardware_bridge"]["ros__parameters"]
-H = 1e-3  # board period [s]
+BRIDGE = {s.name: s.default for s in BRIDGE_PARAMS} | GRAPH["hardware_bridge"]["ros__parameters"]
+H = BRIDGE["h"]  # board period [s]
 PERIOD = BRIDGE["publish_every"] * H  # control period of the graph [s]
 TIMEOUT = BRIDGE["command_timeout"]
+
+
+def test_the_shipped_virtual_rig_runs_at_1_khz_with_the_documented_timeout():
+    assert PERIOD == H == 1e-3 and TIMEOUT == 0.01
+    assert GRAPH["eso"]["ros__parameters"]["h"] == PERIOD
 
 
 def test_the_virtual_rig_tracks_the_default_move_in_real_time(ros_env, tmp_path):
@@ -38,7 +44,8 @@ def test_the_virtual_rig_tracks_the_default_move_in_real_time(ros_env, tmp_path)
     report = flexlink("analyze", str(bag), "--json", env=ros_env, timeout=300)
     assert report.returncode == 0, report.stderr
     q_r = json.loads(report.stdout)["runs"][0]["metrics"]["q_r"]
-    # measured here: RMSE 1.3-1.9 mrad, SSE 1.8-2.7 mrad at 250 Hz (mostly the encoder's truncation)
+    # measured here: RMSE 1.3-1.9 mrad, SSE 1.8-2.7 mrad at 250 Hz (mostly the encoder's truncation); at
+    # 1 kHz composed
     assert q_r["RMSE"] < 0.05 and q_r["SSE"] < 0.01, q_r
 
 
@@ -80,9 +87,10 @@ def test_killing_the_controller_mid_move_shows_zero_volts_in_the_recorded_status
         proc.wait_for_line("armed", timeout=120)
         while not (moving and moving[-1] > 0.05):  # mid-move: the reference is going at > 0.05 rad/s
             executor.spin_once(timeout_sec=1.0)
+        # the controller's process: the control container (eso, controller, trajectory)
         (controller,) = [
             pid for pid in processes_on_domain(ros_env["ROS_DOMAIN_ID"])
-            if any(a.endswith(b"/flexlink_control/controller") for a in _cmdline(pid))
+            if b"flexlink_control/controller:controller" in _cmdline(pid)
         ]
         os.kill(controller, signal.SIGKILL)
         assert proc.finish(timeout=120) == 1  # the launcher reports the dead node and stops the graph
@@ -92,7 +100,7 @@ def test_killing_the_controller_mid_move_shows_zero_volts_in_the_recorded_status
         context.try_shutdown()
         proc.stop(timeout=60)  # SIGINT: the launcher stops its nodes (a no-op once it has ended)
     assert processes_on_domain(ros_env["ROS_DOMAIN_ID"]) == []
-    assert "node 'controller' died" in "".join(proc.lines)
+    assert "container 'control' (eso, controller, trajectory) died with exit code -9" in "".join(proc.lines)
     statuses = [m for _, m in _records(bag, "/hardware_bridge/status", BridgeStatus)]
     assert any(m.voltage_applied != 0.0 for m in statuses), "the bridge drove the motor during the move"
     # the invariant: never a voltage unless armed on a fresh command

@@ -40,6 +40,7 @@ from typing import Any
 
 from rclpy.context import Context
 from rclpy.event_handler import EventHandler
+from rclpy.exceptions import InvalidHandle
 from rclpy.executors import (
     ConditionReachedException,
     Executor,
@@ -93,7 +94,9 @@ class LeanExecutor(Executor):
         self._dirty = True
         self._ws: _WaitSet | None = None
         self._next_event_poll = 0.0
-        self._ws_lock = threading.Lock()  # the spin thread and shutdown() may both release the wait set
+        # held while a thread spins: shutdown() from another thread releases the handles only after the
+        # spin has left the wait (releasing them under it let rcl wait on destroyed entities)
+        self._spin_lock = threading.Lock()
         self.rebuilds = 0  # how often the wait set was built (tests check it is not per wake)
 
     # --- entity set changes ----------------------------------------------------------------------------
@@ -110,15 +113,15 @@ class LeanExecutor(Executor):
         super().remove_node(node)
 
     def shutdown(self, timeout_sec: float | None = None) -> bool:
-        done = super().shutdown(timeout_sec)
-        self._release()
+        done = super().shutdown(timeout_sec)  # wakes a spinning thread (its guard condition)
+        with self._spin_lock:
+            self._release()
         return done
 
     def _release(self) -> None:
-        with self._ws_lock:
-            if self._ws is not None:
-                self._ws.stack.close()
-                self._ws = None
+        if self._ws is not None:
+            self._ws.stack.close()
+            self._ws = None
 
     def _build(self) -> _WaitSet:
         self._release()
@@ -166,25 +169,21 @@ class LeanExecutor(Executor):
         except BaseException:
             stack.close()
             raise
-        ws = _WaitSet(handle, stack, events, [(getattr(handle, add), h) for add, h in ws_adds], waitables,
-                      handlers, maps["subscription"], maps["timer"], maps["service"], maps["client"],
-                      maps["guard"])
-        with self._ws_lock:
-            self._ws = ws
-        return ws
+        self._ws = _WaitSet(handle, stack, events, [(getattr(handle, add), h) for add, h in ws_adds],
+                            waitables, handlers, maps["subscription"], maps["timer"], maps["service"],
+                            maps["client"], maps["guard"])
+        return self._ws
 
     # --- spinning ----------------------------------------------------------------------------------------
     def spin(self) -> None:
-        try:
-            while self._context.ok() and not self._is_shutdown:
-                self.spin_once()
-        finally:
-            self._release()
+        while self._context.ok() and not self._is_shutdown:
+            self.spin_once()
 
     def spin_once(self, timeout_sec: float | None = None) -> None:
         """Wait at most ``timeout_sec`` (None: ``max_wait``; bounded by it) and run every ready callback."""
         try:
-            self._spin_once(timeout_sec)
+            with self._spin_lock:
+                self._spin_once(timeout_sec)
         except (ShutdownException, ConditionReachedException):
             pass
 
@@ -202,10 +201,14 @@ class LeanExecutor(Executor):
         wait = self.max_wait if timeout_sec is None or timeout_sec < 0 else min(timeout_sec, self.max_wait)
         handle = ws.handle
         handle.clear_entities()
-        for add, h in ws.adds:
-            add(h)
-        for waitable, _ in ws.waitables:
-            waitable.add_to_wait_set(handle)
+        try:
+            for add, h in ws.adds:
+                add(h)
+            for waitable, _ in ws.waitables:
+                waitable.add_to_wait_set(handle)
+        except InvalidHandle:  # another thread destroyed an entity since the build: build again
+            self._dirty = True
+            return
         handle.wait(int(wait * 1e9))
         if self._is_shutdown:
             raise ShutdownException()
@@ -222,8 +225,12 @@ class LeanExecutor(Executor):
     def _poll_events(self, ws: _WaitSet) -> None:
         events = ws.events
         events.clear_entities()
-        for handler, _ in ws.event_handlers:
-            handler.add_to_wait_set(events)
+        try:
+            for handler, _ in ws.event_handlers:
+                handler.add_to_wait_set(events)
+        except InvalidHandle:  # destroyed from another thread: polled again after the rebuild
+            self._dirty = True
+            return
         events.wait(0)
         self._run_waitables(events, ws.event_handlers)
 

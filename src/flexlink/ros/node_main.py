@@ -12,6 +12,7 @@ is flushed, then destroyed.
 
 from __future__ import annotations
 
+import gc
 import signal
 import sys
 import time
@@ -79,6 +80,10 @@ def run_nodes(node_factories: Sequence[Callable[[], Node]], args: Sequence[str] 
         for factory in node_factories:
             nodes.append(factory())
             executor.add_node(nodes[-1])
+        # start-up objects (numba, numpy, message types) to the permanent generation: the collector then
+        # scans only what the loop allocates, and a full collection costs microseconds, not milliseconds
+        gc.collect()
+        gc.freeze()
         dones = [d for d in (getattr(n, "done", None) for n in nodes) if d is not None]
         finished = None
         while rclpy.ok() and finished is None:

@@ -1,0 +1,141 @@
+"""Real-time scheduling of a periodic loop thread: priority, CPU affinity, locked memory, absolute deadlines.
+
+The knobs are those ros2_control's controller manager offers (``thread_priority``, ``cpu_affinity``, lock
+memory), as node parameters (:data:`RT_PARAMS`) of the nodes that own a periodic loop (plant, hardware
+bridge). :func:`apply_realtime` applies them to the calling thread (priority, affinity) and the process
+(locked memory), each where the machine permits it; what it cannot apply is returned as one warning, and
+the loop runs on without it. Only the loop thread gets SCHED_FIFO: given to a whole process (DDS threads
+included) it starved the middleware's own threads on two cores and a run hung (measured, README
+"Benchmarks").
+
+:class:`PeriodicLoop` runs ``tick(k)`` at absolute deadlines ``start + k period`` on the monotonic clock: a
+late tick does not shift the later ones, and the periods a tick overran are reported to it so the caller
+can integrate them (the plant) or count them.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import os
+import threading
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+from flexlink.errors import ParameterError
+from flexlink.params import ParamSpec
+
+RT_PARAMS: tuple[ParamSpec, ...] = (
+    ParamSpec("thread_priority", 0, "SCHED_FIFO priority of the periodic loop thread (0: normal scheduling; "
+              "needs CAP_SYS_NICE or an rtprio limit, else a warning)", low=0, high=99),
+    ParamSpec("cpu_affinity", "", "CPUs the periodic loop thread may run on, e.g. '1' or '0,2-3' "
+              "('': any)"),
+    ParamSpec("lock_memory", False, "lock the process's memory (mlockall): no page faults in the loop "
+              "(needs CAP_IPC_LOCK or a memlock limit, else a warning)"),
+)
+_MCL_CURRENT, _MCL_FUTURE = 1, 2
+
+
+def parse_cpus(text: str) -> tuple[int, ...]:
+    """'0,2-3' -> (0, 2, 3); '' -> () (any CPU). Raises ParameterError naming cpu_affinity."""
+    cpus: set[int] = set()
+    for part in (p.strip() for p in text.split(",") if p.strip()):
+        lo, sep, hi = part.partition("-")
+        try:
+            first, last = int(lo), int(hi) if sep else int(lo)
+        except ValueError:
+            raise ParameterError(f"cpu_affinity: {part!r} is not a CPU number or range (e.g. '1', '0,2-3')"
+                                 ) from None
+        if first < 0 or last < first:
+            raise ParameterError(f"cpu_affinity: bad range {part!r}")
+        cpus.update(range(first, last + 1))
+    return tuple(sorted(cpus))
+
+
+@dataclass(frozen=True)
+class RealtimeSettings:
+    thread_priority: int = 0
+    cpus: tuple[int, ...] = ()
+    lock_memory: bool = False
+
+    @classmethod
+    def of(cls, values: dict) -> RealtimeSettings:
+        """From node parameter values (:data:`RT_PARAMS`); raises ParameterError for a bad cpu_affinity or
+        a CPU this machine does not have."""
+        cpus = parse_cpus(values["cpu_affinity"])
+        have = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else set(cpus)
+        missing = sorted(set(cpus) - set(have))
+        if missing:
+            raise ParameterError(f"cpu_affinity: CPU(s) {missing} not available here (have {sorted(have)})")
+        return cls(int(values["thread_priority"]), cpus, bool(values["lock_memory"]))
+
+
+def apply_realtime(settings: RealtimeSettings) -> list[str]:
+    """Apply ``settings`` to the calling thread and process; returns what could not be applied and why."""
+    problems = []
+    if settings.cpus:
+        try:
+            os.sched_setaffinity(0, settings.cpus)  # 0: the calling thread
+        except OSError as err:
+            problems.append(f"cpu_affinity {list(settings.cpus)}: {err.strerror}")
+    if settings.thread_priority > 0:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(settings.thread_priority))
+        except (OSError, AttributeError) as err:
+            problems.append(f"thread_priority {settings.thread_priority} (SCHED_FIFO): "
+                            f"{getattr(err, 'strerror', None) or err}")
+    if settings.lock_memory:
+        libc = ctypes.CDLL(ctypes.util.find_library("c"), use_errno=True)
+        if libc.mlockall(_MCL_CURRENT | _MCL_FUTURE) != 0:
+            problems.append(f"lock_memory (mlockall): {os.strerror(ctypes.get_errno())}")
+    return problems
+
+
+def problems_message(problems: Sequence[str]) -> str:
+    """The one warning a node logs for the settings :func:`apply_realtime` could not apply."""
+    return "real-time settings not applied, running without them: " + "; ".join(problems)
+
+
+class PeriodicLoop:
+    """``tick(k, periods)`` in its own thread at ``start + k period`` (monotonic clock), ``periods`` >= 1
+    being the periods since the previous tick (more than 1 after an overrun: the deadlines missed while
+    the previous tick ran late are skipped, not queued). ``tick`` returning False ends the loop."""
+
+    def __init__(self, period: float, tick: Callable[[int, int], bool], settings: RealtimeSettings,
+                 name: str = "loop", on_problems: Callable[[Sequence[str]], None] | None = None,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        self.period = period
+        self._tick = tick
+        self._settings = settings
+        self._on_problems = on_problems
+        self._clock = clock
+        self._stop = threading.Event()
+        self.start_time = 0.0
+        self.overruns = 0  # deadlines skipped because a tick was late
+        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
+
+    def start(self) -> None:
+        self.start_time = self._clock()
+        self._thread.start()
+
+    def stop(self, timeout: float = 5.0) -> None:
+        self._stop.set()
+        if self._thread.is_alive() and threading.current_thread() is not self._thread:
+            self._thread.join(timeout)
+
+    def _run(self) -> None:
+        problems = apply_realtime(self._settings)
+        if problems and self._on_problems is not None:
+            self._on_problems(problems)
+        k = 0  # the last deadline ticked
+        while not self._stop.is_set():
+            delay = self.start_time + (k + 1) * self.period - self._clock()
+            if delay > 0:
+                time.sleep(delay)  # clock_nanosleep: no timer slack under SCHED_FIFO
+            due = int((self._clock() - self.start_time) / self.period)
+            periods = max(1, due - k)
+            self.overruns += periods - 1
+            k += periods
+            if self._stop.is_set() or not self._tick(k, periods):
+                return

@@ -1,0 +1,226 @@
+"""LeanExecutor (flexlink.ros.executor): the rclpy internals it relies on, and the behaviour the nodes rely on
+(same lockstep payloads as rclpy's SingleThreadedExecutor, parameter services, timers, clients, guard
+conditions, QoS events, raw and coroutine callbacks, a persistent wait set, errors naming the node,
+shutdown)."""
+
+from __future__ import annotations
+
+import threading
+import time
+from importlib.metadata import version
+
+import pytest
+from conftest import TIMEOUT_S, wait_for
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rclpy.event_handler import SubscriptionEventCallbacks
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.serialization import serialize_message
+from std_msgs.msg import Float64
+from std_srvs.srv import Trigger
+
+from flexlink.ros.executor import RCLPY_VERSION, CallbackError, LeanExecutor
+
+
+def test_rclpy_is_the_version_whose_internals_are_used():
+    # an upgrade must be a conscious change: re-check flexlink.ros.executor against the new executors.py
+    assert version("ros-jazzy-rclpy") == RCLPY_VERSION
+    for name in ("clear_entities", "add_subscription", "add_timer", "add_service", "add_client",
+                 "add_guard_condition", "add_event", "wait", "get_ready_entities", "is_ready"):
+        assert hasattr(_rclpy.WaitSet, name), name
+
+
+class Spun:
+    """A node on its own LeanExecutor thread (the node tests' harness spins the others)."""
+
+    def __init__(self, ros, name: str) -> None:
+        self.node = Node(name, context=ros.context)
+        self.executor = LeanExecutor(context=ros.context)
+        self.executor.add_node(self.node)
+        self.errors: list[BaseException] = []
+        self.thread = threading.Thread(target=self._spin, daemon=True)
+        self.thread.start()
+
+    def _spin(self) -> None:
+        try:
+            self.executor.spin()
+        except BaseException as exc:  # the test reads it
+            self.errors.append(exc)
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        self.thread.join(TIMEOUT_S)
+        assert not self.thread.is_alive()
+        self.node.destroy_node()
+
+
+@pytest.fixture
+def spun(ros):
+    made: list[Spun] = []
+
+    def make(name: str = "lean") -> Spun:
+        made.append(Spun(ros, name))
+        return made[-1]
+
+    yield make
+    for s in made:
+        s.close()
+
+
+def test_lockstep_payloads_equal_those_under_single_threaded_executor(ros):
+    runs = {}
+    for cls in (SingleThreadedExecutor, LeanExecutor):
+        ros.executor_class = cls
+        out = ros.lockstep(0.3)
+        runs[cls.__name__] = {t: [bytes(m) for m in out[t]] for t in out if t.startswith("raw/")}
+    stock, lean = runs["SingleThreadedExecutor"], runs["LeanExecutor"]
+    assert len(lean["raw/torque_command"]) == 301
+    assert lean == stock
+
+
+def test_parameter_services_answer_and_refuse(ros, spun):
+    s = spun("lean_params")
+    s.node.declare_parameter("gain", 1.0, ParameterDescriptor(description="a gain"))
+    s.node.add_on_set_parameters_callback(lambda params: SetParametersResult(
+        successful=all(p.value >= 0 for p in params), reason="gain must be >= 0"))
+    assert ros.get_param("lean_params", "gain") == 1.0
+    assert ros.set_param("lean_params", "gain", 2.5).successful
+    refused = ros.set_param("lean_params", "gain", -1.0)
+    assert not refused.successful and refused.reason == "gain must be >= 0"
+    assert ros.get_param("lean_params", "gain") == 2.5
+    assert ros.describe("lean_params", "gain").description == "a gain"
+
+
+def test_timer_fires_and_never_faster_than_its_period(spun):
+    s = spun("lean_timer")
+    calls: list[float] = []
+    s.node.create_timer(0.01, lambda: calls.append(time.monotonic()))
+    wait_for(lambda: len(calls) >= 30, what="30 timer calls")
+    assert calls[29] - calls[0] >= 29 * 0.01 * 0.9  # rcl keeps the period: no burst of queued calls
+
+
+def test_wait_set_is_built_once_and_rebuilt_when_entities_change(ros, spun):
+    s = spun("lean_ws")
+    got: list[float] = []
+    s.node.create_subscription(Float64, "ws_topic", lambda m: got.append(m.data), 10)
+    pub = ros.publisher(Float64, "ws_topic", QoSProfile(depth=10))
+    wait_for(lambda: pub.get_subscription_count() == 1, what="the subscription matched")
+    pub.publish(Float64(data=-1.0))
+    wait_for(lambda: got == [-1.0], what="the first message")  # the wait set holds the subscription
+    before = s.executor.rebuilds
+    for i in range(200):
+        pub.publish(Float64(data=float(i)))
+        wait_for(lambda i=i: got and got[-1] == i, what=f"message {i}")
+    assert s.executor.rebuilds == before  # 200 wakes, no rebuild
+    late: list[float] = []
+    s.node.create_subscription(Float64, "ws_topic", lambda m: late.append(m.data), 10)
+    wait_for(lambda: pub.get_subscription_count() == 2, what="the second subscription matched")
+    pub.publish(Float64(data=-1.0))
+    wait_for(lambda: late == [-1.0], what="the new subscription's message")
+    assert s.executor.rebuilds > before
+
+
+def test_raw_and_message_info_subscriptions(ros, spun):
+    s = spun("lean_raw")
+    raw: list[bytes] = []
+    infos: list[dict] = []
+    s.node.create_subscription(Float64, "raw_topic", lambda d: raw.append(d), 10, raw=True)
+    s.node.create_subscription(Float64, "raw_topic", lambda m, info: infos.append(info), 10)
+    pub = ros.publisher(Float64, "raw_topic", QoSProfile(depth=10))
+    wait_for(lambda: pub.get_subscription_count() == 2, what="two subscriptions matched")
+    pub.publish(Float64(data=3.25))
+    wait_for(lambda: raw and infos, what="both callbacks")
+    assert raw == [serialize_message(Float64(data=3.25))]
+    assert infos[0]["publication_sequence_number"] >= 1
+
+
+def test_client_future_completes_and_service_answers(ros, spun):
+    server = spun("lean_server")
+
+    def answer(request, response):
+        response.success, response.message = True, "ok"
+        return response
+
+    server.node.create_service(Trigger, "lean_trigger", answer)
+    client_node = Node("lean_client", context=ros.context)
+    executor = LeanExecutor(context=ros.context)
+    executor.add_node(client_node)
+    client = client_node.create_client(Trigger, "lean_trigger")
+    try:
+        assert client.wait_for_service(timeout_sec=TIMEOUT_S)
+        future = client.call_async(Trigger.Request())
+        executor.spin_until_future_complete(future, timeout_sec=TIMEOUT_S)
+        assert future.done() and future.result().success and future.result().message == "ok"
+    finally:
+        executor.shutdown()
+        client_node.destroy_node()
+
+
+def test_guard_condition_and_coroutine_callbacks_run(spun):
+    s = spun("lean_gc")
+    fired: list[str] = []
+    gc = s.node.create_guard_condition(lambda: fired.append("gc"))
+
+    async def later():
+        fired.append("coroutine")
+
+    s.node.create_timer(0.01, later)
+    gc.trigger()
+    wait_for(lambda: "gc" in fired and "coroutine" in fired, what="guard condition and coroutine callbacks")
+
+
+def test_qos_event_handlers_are_polled(ros, spun):
+    s = spun("lean_events")
+    events = []
+    s.node.create_subscription(
+        Float64, "qos_topic", lambda m: None, QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE),
+        event_callbacks=SubscriptionEventCallbacks(incompatible_qos=events.append))
+    ros.publisher(Float64, "qos_topic", QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT))
+    wait_for(lambda: events, what="the incompatible QoS event")
+    assert events[0].total_count >= 1
+
+
+def test_callback_exception_ends_the_spin_naming_the_node(ros, spun):
+    s = spun("lean_fail")
+
+    def boom(msg):
+        raise ValueError(f"bad {msg.data}")
+
+    s.node.create_subscription(Float64, "fail_topic", boom, 10)
+    pub = ros.publisher(Float64, "fail_topic", QoSProfile(depth=10))
+    wait_for(lambda: pub.get_subscription_count() == 1, what="the subscription matched")
+    pub.publish(Float64(data=1.0))
+    wait_for(lambda: s.errors, what="the spin to end")
+    err = s.errors[0]
+    assert isinstance(err, CallbackError) and err.node == "lean_fail"
+    assert "node 'lean_fail' failed in a subscription callback: ValueError: bad 1.0" in str(err)
+    assert isinstance(err.__cause__, ValueError)
+    s.thread.join(TIMEOUT_S)
+    assert not s.thread.is_alive()
+
+
+def test_idle_spin_once_returns_and_shutdown_from_another_thread_ends_spin(spun):
+    s = spun("lean_idle")
+    executor = LeanExecutor(context=s.node.context, max_wait=0.05)
+    node = Node("lean_idle2", context=s.node.context)
+    executor.add_node(node)
+    start = time.monotonic()
+    executor.spin_once()  # nothing ready: returns after at most max_wait
+    assert time.monotonic() - start < TIMEOUT_S
+    executor.shutdown()
+    node.destroy_node()
+    s.executor.shutdown()
+    s.thread.join(TIMEOUT_S)
+    assert not s.thread.is_alive() and not s.errors
+
+
+def test_a_parameter_set_from_a_callback_is_not_lost(ros, spun):
+    # a node that changes its own parameters in a callback (the plant's payload change) keeps serving
+    s = spun("lean_self")
+    s.node.declare_parameter("x", 0)
+    s.node.create_timer(0.01, lambda: s.node.set_parameters([Parameter("x", value=7)]))
+    wait_for(lambda: s.node.get_parameter("x").value == 7, what="the parameter set by the timer")
+    assert ros.get_param("lean_self", "x") == 7
