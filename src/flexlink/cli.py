@@ -23,6 +23,7 @@ from flexlink.control.presets import PAPER
 from flexlink.errors import FlexlinkError, InputError, ParameterError
 from flexlink.metrics import print_table
 from flexlink.model.arm import ArmModel, ArmParameters
+from flexlink.ros.launcher import LAYOUTS
 from flexlink.sim import LAWS, run
 
 #: The paper's Table V (robust ADRC vs "traditional ADRC", f = f_hat, b = b_hat), for side-by-side display.
@@ -175,7 +176,7 @@ def cmd_launch(args: argparse.Namespace) -> int:
         recorder = Recorder(args.record, {**GRAPH_TOPICS, **SYSTEM_TOPICS}, compress=args.compress, gate=True)
     try:
         observers = int(monitor is not None) + int(recorder is not None)
-        with Launch(graph, mode, args.duration, observers=observers) as launch:
+        with Launch(graph, mode, args.duration, observers=observers, layout=args.layout) as launch:
             result = launch.wait(timeout=args.timeout)
         if recorder is not None:
             _close_recording(recorder)
@@ -343,7 +344,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("args", nargs=argparse.REMAINDER, help="passed on, e.g. --ros-args -p Ks:=0.02")
     p.set_defaults(func=cmd_run)
 
-    p = sub.add_parser("launch", help="start a node graph, one process per node")
+    p = sub.add_parser("launch", help="start a node graph (its containers, or one process per node)")
     p.add_argument("graph", help="graph file, or the name of an installed graph (e.g. sim_robust_adrc)")
     p.add_argument(
         "--mode",
@@ -360,6 +361,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--metrics", action="store_true", help="collect joint_states/reference, print Table V")
     p.add_argument("--json", action="store_true", help="with --metrics: print them as one JSON object")
     p.add_argument("--timeout", type=float, help="give up after this many wall seconds")
+    p.add_argument(
+        "--layout",
+        choices=LAYOUTS,
+        default="graph",
+        help="graph: the graph file's containers (default); processes: one process per node",
+    )
     p.set_defaults(func=cmd_launch)
 
     p = sub.add_parser("bag", help="record, play or inspect rosbag2 (MCAP) bags, as ros2 bag")

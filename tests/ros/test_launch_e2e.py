@@ -38,11 +38,14 @@ def test_a_dying_node_stops_the_graph_and_is_named_with_its_last_log_lines(ros_e
     graph["parameters"]["controller"]["ros__parameters"]["omega_c"] = -5.0  # refused at start-up
     path = tmp_path / "broken.yaml"
     path.write_text(yaml.safe_dump(graph))
-    done = flexlink("launch", str(path), "--duration", "2", env=ros_env, timeout=300)
-    assert done.returncode == 1
-    assert "node 'controller' died with exit code" in done.stderr
-    assert "omega_c" in done.stderr  # its last log lines say why
-    assert processes_on_domain(ros_env["ROS_DOMAIN_ID"]) == []
+    # the shipped layout (the controller inside the sim container) and one process per node
+    in_sim = "node 'controller' (container 'sim': plant, eso, controller, trajectory)"
+    for layout, where in (("graph", in_sim), ("processes", "node 'controller'")):
+        done = flexlink("launch", str(path), "--duration", "2", "--layout", layout, env=ros_env, timeout=300)
+        assert done.returncode == 1
+        assert f"{where} died with exit code 2" in done.stderr, done.stderr
+        assert "omega_c" in done.stderr  # its last log lines say why
+        assert processes_on_domain(ros_env["ROS_DOMAIN_ID"]) == []
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
@@ -54,7 +57,7 @@ def test_ctrl_c_or_sigterm_stops_every_node_and_closes_the_bag(ros_env, tmp_path
     )
     try:
         proc.wait_for_line("time starts", timeout=120)
-        assert len(processes_on_domain(ros_env["ROS_DOMAIN_ID"])) >= 5  # launcher + 4 nodes
+        assert len(processes_on_domain(ros_env["ROS_DOMAIN_ID"])) >= 2  # launcher + the sim container
         os.kill(proc.popen.pid, sig)  # the launcher only, as a terminal or supervisor would
         assert proc.finish(timeout=60) == 130
     finally:

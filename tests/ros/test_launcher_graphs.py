@@ -10,6 +10,8 @@ import yaml
 
 from flexlink.errors import ParameterError
 from flexlink.ros.launcher import (
+    Graph,
+    Launch,
     LaunchError,
     graph_parameters,
     installed_graphs,
@@ -74,6 +76,12 @@ def test_unknown_package_and_executable_are_reported():
             {"nodes": [{"name": "a", "package": "p", "executable": "e"}], "parameters": {"a": {"Ks": 1}}},
             "params-file format",
         ),
+        ({"nodes": [{"name": "a", "package": "p", "executable": "e", "container": ""}]}, "non-empty name"),
+        ({"nodes": [{"name": "a", "package": "p", "executable": "e", "container": "a"}]}, "differ from node"),
+        (
+            {"nodes": [{"name": "a", "package": "p", "executable": "e", "container": "c", "args": ["x"]}]},
+            "cannot have 'args'",
+        ),
     ],
 )
 def test_malformed_graphs_are_refused_with_the_reason(tmp_path, data, match):
@@ -91,10 +99,16 @@ def test_missing_graph_lists_the_installed_ones():
 def test_timing_goes_to_the_plant_and_sim_time_to_the_others():
     graph = load_graph("sim_robust_adrc")
     lock = graph_parameters(graph, "lockstep", 3.0)
-    assert lock["plant"]["ros__parameters"] == {"mode": "lockstep", "duration": 3.0, "min_subscribers": 3}
+    assert lock["plant"]["ros__parameters"] == {"mode": "lockstep", "duration": 3.0, "min_subscribers": 3,
+                                                "thread_priority": 50}
     watched = graph_parameters(graph, "lockstep", 3.0, observers=1)
     assert watched["plant"]["ros__parameters"]["min_subscribers"] == 4
-    assert all(lock[n]["ros__parameters"]["use_sim_time"] for n in ("eso", "controller", "trajectory"))
+    # stamp-driven nodes: the shipped graphs say use_sim_time false, which the launcher keeps ...
+    assert not any(lock[n]["ros__parameters"]["use_sim_time"] for n in ("eso", "controller", "trajectory"))
+    # ... and a node the graph says nothing about follows the plant's /clock in lockstep
+    bare = Graph(graph.source, graph.nodes, "plant", {}, graph.modes)
+    assert all(graph_parameters(bare, "lockstep", 1.0)[n]["ros__parameters"]["use_sim_time"]
+               for n in ("eso", "controller", "trajectory"))
     assert lock["controller"]["ros__parameters"]["law"] == "robust_adrc"
     real = graph_parameters(graph, "realtime", None)
     assert "duration" not in real["plant"]["ros__parameters"]
@@ -103,3 +117,28 @@ def test_timing_goes_to_the_plant_and_sim_time_to_the_others():
         graph_parameters(graph, "fast", None)
     with pytest.raises(ParameterError, match="duration"):
         graph_parameters(graph, "lockstep", -1.0)
+
+
+def test_containers_group_nodes_into_processes_and_layout_processes_splits_them():
+    graph = load_graph("sim_robust_adrc")
+    assert {n.container for n in graph.nodes} == {"sim"}
+    composed = Launch(graph, "lockstep", 1.0)
+    assert {name: [n.name for n in specs] for name, specs in composed.groups().items()} == {
+        "sim": ["plant", "eso", "controller", "trajectory"]}
+    split = Launch(graph, "lockstep", 1.0, layout="processes")
+    assert list(split.groups()) == ["plant", "eso", "controller", "trajectory"]
+    virtual = Launch(load_graph("virtual_robust_adrc"), "realtime", 1.0)
+    assert {name: [n.name for n in specs] for name, specs in virtual.groups().items()} == {
+        "hardware_bridge": ["hardware_bridge"], "control": ["eso", "controller", "trajectory"]}
+    with pytest.raises(ParameterError, match="layout: 'nodes' is not one of graph, processes"):
+        Launch(graph, "lockstep", 1.0, layout="nodes")
+
+
+def test_every_shipped_node_is_a_component():
+    from flexlink.ros.container import ComponentError, component_class
+
+    for graph in (*SHIPPED, "virtual_robust_adrc"):
+        for node in load_graph(graph).nodes:
+            assert component_class(node.package, node.executable).__name__.endswith("Node")
+    with pytest.raises(ComponentError, match="registers no component 'nope'.*controller, eso, trajectory"):
+        component_class("flexlink_control", "nope")

@@ -44,8 +44,8 @@ def test_the_virtual_rig_tracks_the_default_move_in_real_time(ros_env, tmp_path)
     report = flexlink("analyze", str(bag), "--json", env=ros_env, timeout=300)
     assert report.returncode == 0, report.stderr
     q_r = json.loads(report.stdout)["runs"][0]["metrics"]["q_r"]
-    # measured here: RMSE 1.3-1.9 mrad, SSE 1.8-2.7 mrad at 250 Hz (mostly the encoder's truncation); at
-    # 1 kHz composed
+    # measured here: RMSE 0.38 mrad, SSE 0.06 mrad at 1 kHz composed (1.3-1.9 and 1.8-2.7 mrad at 250 Hz
+    # through four processes); the bounds leave room for a loaded machine
     assert q_r["RMSE"] < 0.05 and q_r["SSE"] < 0.01, q_r
 
 

@@ -18,9 +18,10 @@ from dataclasses import dataclass
 from functools import partial
 from importlib.metadata import entry_points
 
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.node import Node
 
-from flexlink.errors import FlexlinkError
+from flexlink.errors import FlexlinkError, ParameterError
 from flexlink.ros.node_main import run_nodes
 
 GROUP = "flexlink.components"
@@ -60,6 +61,14 @@ def component_class(package: str, executable: str) -> Callable[..., Node]:
         f"(has: {', '.join(sorted(ep.name for ep in found)) or 'none'})")
 
 
+def _construct(name: str, cls: Callable[..., Node]) -> Node:
+    """``cls`` under ``name``; a refused start-up parameter names the node (the launcher reports it)."""
+    try:
+        return cls(cli_args=["--ros-args", "-r", f"__node:={name}"])
+    except (ParameterError, InvalidParameterValueException, InvalidParameterTypeException) as err:
+        raise ParameterError(f"node {name!r} refused its parameters: {err}") from err
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv if argv is None else argv)
     ros_at = argv.index("--ros-args") if "--ros-args" in argv else len(argv)
@@ -67,8 +76,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         components = [Component.parse(a) for a in argv[1:ros_at]]
         if not components:
             raise ComponentError("no components given (PACKAGE/EXECUTABLE:NAME ...)")
-        factories = [partial(component_class(c.package, c.executable),
-                             cli_args=["--ros-args", "-r", f"__node:={c.name}"]) for c in components]
+        factories = [partial(_construct, c.name, component_class(c.package, c.executable))
+                     for c in components]
     except ComponentError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2

@@ -193,7 +193,8 @@ def graph_parameters(graph: Graph, mode: str, duration: float | None, observers:
     return out
 
 
-FAILED_NODE = re.compile(r"node '([^']+)' failed in a ")  # a container's report (flexlink.ros.executor)
+# a container's report of the node that ended it (flexlink.ros.executor, flexlink.ros.container)
+FAILED_NODE = re.compile(r"node '([^']+)' (?:failed in a |refused its parameters)")
 
 
 class _Process:
