@@ -19,7 +19,11 @@ parameters:
   plant:
     ros__parameters:
       min_subscribers: 3  # eso, controller, trajectory subscribe joint_states before time starts
-      thread_priority: 50  # the realtime loop thread only (SCHED_FIFO where permitted, else a warning)
+      # the realtime loop thread only, where permitted (else one warning); measured here, 20 s realtime runs:
+      # within the run-to-run spread on this virtual machine (100-500 misses of 20 000 with or without), but
+      # lock_memory gave the lowest worst-case latency in both rounds (3.8-4.6 ms against 6-17 ms)
+      thread_priority: 50
+      lock_memory: true
   # eso, controller and trajectory are stamp-driven and read no clock: without use_sim_time they need no
   # /clock subscription (three more takes and callbacks per sample: 20-40 % of the lockstep rate, measured)
   eso:

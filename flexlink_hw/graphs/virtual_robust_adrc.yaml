@@ -22,6 +22,7 @@ parameters:
       auto_arm: true  # virtual board only: arm once the controller's commands are fresh
       min_subscribers: 3  # eso, controller, trajectory subscribe joint_states before the run starts
       thread_priority: 50  # the loop thread only (SCHED_FIFO where permitted; a warning otherwise)
+      lock_memory: true  # no page faults in the loop (the lowest worst-case latency measured in the sim)
       # command_timeout: the documented 10 ms default; control at the board's 1 kHz (publish_every 1)
   eso:
     ros__parameters:

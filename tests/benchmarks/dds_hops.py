@@ -4,7 +4,8 @@ The hops use the loop's own message types and QoS: A -> B JointState, B -> A Eso
 like plant -> eso -> controller -> plant (which spans three processes). A sends at 1 kHz from a wall timer,
 stamping CLOCK_MONOTONIC (one clock for every process on the machine); B records now - t0 when the third hop
 arrives. Run as ``python dds_hops.py echo`` in one process and ``python dds_hops.py ping N`` in another; the
-ping side prints one JSON line with the latency percentiles.
+ping side prints one JSON line with the latency percentiles. Both spin flexlink's LeanExecutor, as the graph
+does (rclpy's SingleThreadedExecutor cannot keep up with a 1 kHz timer here: p99 over 100 ms).
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 
+from flexlink.ros.executor import LeanExecutor
 from flexlink.ros.qos import CONTROL_QOS
 from flexlink_msgs.msg import EsoEstimate
 
@@ -74,13 +76,16 @@ class Ping(Node):
 def main(argv: list[str]) -> int:
     rclpy.init()
     try:
+        executor = LeanExecutor()  # what the graph's processes spin: the baseline measures DDS, not rclpy
         if argv[0] == "echo":
-            rclpy.spin(Echo())
+            executor.add_node(Echo())
+            executor.spin()
             return 0
         node = Ping(int(argv[1]))
+        executor.add_node(node)
         deadline = time.monotonic() + 60.0 + node.samples * 2e-3
         while len(node.latencies) < node.samples and time.monotonic() < deadline:
-            rclpy.spin_once(node, timeout_sec=0.1)
+            executor.spin_once(timeout_sec=0.1)
         lat = np.array(node.latencies) * 1e3
         print(
             json.dumps(

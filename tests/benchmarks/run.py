@@ -99,8 +99,9 @@ class Run:
         self.cpu_ms_per_s: dict[str, float] = {}
 
     def _children(self) -> dict[str, int]:
-        """Process name (as the launcher prefixes its output) -> pid, for the launcher's children."""
-        out = {}
+        """Process name (as the launcher prefixes its output) -> pid, for the launcher's children, and the
+        launcher itself (which runs the recorder with --record)."""
+        out = {"launcher": self.popen.pid}
         for task in Path(f"/proc/{self.popen.pid}/task").iterdir():
             for pid in (task / "children").read_text().split():
                 argv = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
@@ -147,7 +148,8 @@ def bench_lockstep() -> None:
     factor, summary, cpu = lockstep_factor("graph")
     baseline, _, cpu_processes = lockstep_factor("processes")
     emit("lockstep_realtime_factor", factor, "sim s / wall s", goal=">= 2.5 (shipped layout)",
-         layout="plant + container(eso, controller, trajectory)", latency_ms_p50=summary["latency_ms_p50"],
+         layout="one container (plant, eso, controller, trajectory)",
+         latency_ms_p50=summary["latency_ms_p50"],
          cpu_ms_per_s=cpu, baseline=baseline, baseline_layout="one process per node",
          baseline_goal=">= 1.5", baseline_cpu_ms_per_s=cpu_processes)
 

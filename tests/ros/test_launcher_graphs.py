@@ -100,7 +100,7 @@ def test_timing_goes_to_the_plant_and_sim_time_to_the_others():
     graph = load_graph("sim_robust_adrc")
     lock = graph_parameters(graph, "lockstep", 3.0)
     assert lock["plant"]["ros__parameters"] == {"mode": "lockstep", "duration": 3.0, "min_subscribers": 3,
-                                                "thread_priority": 50}
+                                                "thread_priority": 50, "lock_memory": True}
     watched = graph_parameters(graph, "lockstep", 3.0, observers=1)
     assert watched["plant"]["ros__parameters"]["min_subscribers"] == 4
     # stamp-driven nodes: the shipped graphs say use_sim_time false, which the launcher keeps ...
