@@ -70,6 +70,12 @@ class RealtimeSettings:
             raise ParameterError(f"cpu_affinity: CPU(s) {missing} not available here (have {sorted(have)})")
         return cls(int(values["thread_priority"]), cpus, bool(values["lock_memory"]))
 
+    def as_args(self) -> list[str]:
+        """Command-line options of flexlink.ros.container that carry these settings."""
+        cpus = ",".join(map(str, self.cpus))
+        return [f"--thread-priority={self.thread_priority}", f"--cpu-affinity={cpus}",
+                *(["--lock-memory"] if self.lock_memory else [])]
+
 
 def apply_realtime(settings: RealtimeSettings) -> list[str]:
     """Apply ``settings`` to the calling thread and process; returns what could not be applied and why."""

@@ -77,6 +77,16 @@ def test_unknown_package_and_executable_are_reported():
             "params-file format",
         ),
         ({"nodes": [{"name": "a", "package": "p", "executable": "e", "container": ""}]}, "non-empty name"),
+        (
+            {"nodes": [{"name": "a", "package": "p", "executable": "e", "container": "c"}],
+             "containers": {"d": {"thread_priority": 10}}},
+            r"'containers' maps container names \(c\)",
+        ),
+        (
+            {"nodes": [{"name": "a", "package": "p", "executable": "e", "container": "c"}],
+             "containers": {"c": {"thread_priority": 100}}},
+            "containers.c: thread_priority: must be <= 99",
+        ),
         ({"nodes": [{"name": "a", "package": "p", "executable": "e", "container": "a"}]}, "differ from node"),
         (
             {"nodes": [{"name": "a", "package": "p", "executable": "e", "container": "c", "args": ["x"]}]},
@@ -142,3 +152,12 @@ def test_every_shipped_node_is_a_component():
             assert component_class(node.package, node.executable).__name__.endswith("Node")
     with pytest.raises(ComponentError, match="registers no component 'nope'.*controller, eso, trajectory"):
         component_class("flexlink_control", "nope")
+
+
+def test_container_settings_reach_the_container_command_line(tmp_path):
+    graph = load_graph(write(tmp_path, {
+        "nodes": [{"name": "eso", "package": "flexlink_control", "executable": "eso", "container": "c"},
+                  {"name": "trajectory", "package": "flexlink_control", "executable": "trajectory",
+                   "container": "c"}],
+        "containers": {"c": {"thread_priority": 40, "cpu_affinity": "0", "lock_memory": True}}}))
+    assert graph.containers["c"].as_args() == ["--thread-priority=40", "--cpu-affinity=0", "--lock-memory"]

@@ -1,13 +1,16 @@
 """Composition: several flexlink nodes in one process on one executor, as a ROS 2 component container.
 
-``python -m flexlink.ros.container PKG/EXE:NAME ... [--ros-args ...]`` runs the node class that package PKG
+``python -m flexlink.ros.container [--thread-priority=N] [--cpu-affinity=CPUS] [--lock-memory]
+PKG/EXE:NAME ... [--ros-args ...]`` runs the node class that package PKG
 registers for executable EXE (entry point group ``flexlink.components`` of the package's distribution,
 beside its ``console_scripts``) under the name NAME. The ``--ros-args`` apply to every node (a params file
 keyed by node name gives each its own parameters; ``-r __ns:=`` namespaces them all); each node gets its
 own ``__node`` remap. One process means one DDS participant and one executor: a sample from one node to
 another in the container costs no process switch (issue 8: 3x the lockstep throughput of one process per
 node, measured with trivial nodes). A node whose callback raises ends the container with exit 1, the
-traceback and ``node 'NAME' failed ...``, which the launcher reports (flexlink.ros.launcher).
+traceback and ``node 'NAME' failed ...``, which the launcher reports (flexlink.ros.launcher). The options
+apply flexlink.rt's settings to the executor thread once the nodes exist (so the middleware's threads, made
+with the nodes, keep normal scheduling); a graph file gives them under ``containers:``.
 """
 
 from __future__ import annotations
@@ -22,7 +25,9 @@ from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValu
 from rclpy.node import Node
 
 from flexlink.errors import FlexlinkError, ParameterError
+from flexlink.params import validate
 from flexlink.ros.node_main import run_nodes
+from flexlink.rt import RT_PARAMS, RealtimeSettings
 
 GROUP = "flexlink.components"
 
@@ -69,19 +74,38 @@ def _construct(name: str, cls: Callable[..., Node]) -> Node:
         raise ParameterError(f"node {name!r} refused its parameters: {err}") from err
 
 
+def _options(args: list[str]) -> tuple[RealtimeSettings | None, list[str]]:
+    """--thread-priority=N, --cpu-affinity=CPUS, --lock-memory (the executor thread's settings) and the
+    remaining (component) arguments."""
+    values: dict = {}
+    rest = []
+    for arg in args:
+        key, _, value = arg.partition("=")
+        if key == "--thread-priority":
+            values["thread_priority"] = int(value) if value.lstrip("-").isdigit() else value
+        elif key == "--cpu-affinity":
+            values["cpu_affinity"] = value
+        elif key == "--lock-memory":
+            values["lock_memory"] = True
+        else:
+            rest.append(arg)
+    return (RealtimeSettings.of(validate(RT_PARAMS, values)) if values else None), rest
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv if argv is None else argv)
     ros_at = argv.index("--ros-args") if "--ros-args" in argv else len(argv)
     try:
-        components = [Component.parse(a) for a in argv[1:ros_at]]
+        settings, names = _options(argv[1:ros_at])
+        components = [Component.parse(a) for a in names]
         if not components:
             raise ComponentError("no components given (PACKAGE/EXECUTABLE:NAME ...)")
         factories = [partial(_construct, c.name, component_class(c.package, c.executable))
                      for c in components]
-    except ComponentError as err:
+    except (ComponentError, ParameterError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
-    return run_nodes(factories, argv)
+    return run_nodes(factories, argv, settings)
 
 
 if __name__ == "__main__":

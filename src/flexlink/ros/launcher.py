@@ -11,6 +11,8 @@ A graph file is YAML:
     parameters:                   # ROS 2 params-file format, keyed by node name (or /**)
       controller:
         ros__parameters: {law: robust_adrc}
+    containers:                   # optional: the executor thread of a container (flexlink.rt.RT_PARAMS)
+      control: {thread_priority: 40, cpu_affinity: "1", lock_memory: true}
 
 A node without ``container`` runs as its own process (`lib/<package>/<executable>` found through the
 ament index, as `ros2 run` finds it) with ``--ros-args -r __node:=NAME --params-file FILE``. Nodes with the
@@ -41,6 +43,8 @@ from typing import Any, TextIO
 import yaml
 
 from flexlink.errors import FlexlinkError, ParameterError
+from flexlink.params import validate
+from flexlink.rt import RT_PARAMS, RealtimeSettings
 
 MODES = ("lockstep", "realtime")
 LAYOUTS = ("graph", "processes")  # the graph file's containers, or one process per node
@@ -68,6 +72,7 @@ class Graph:
     plant: str
     parameters: Mapping[str, Any] = field(default_factory=dict)
     modes: tuple[str, ...] = MODES  # supported timing modes; the first is the default
+    containers: Mapping[str, RealtimeSettings] = field(default_factory=dict)  # executor thread settings
 
 
 def ament_prefixes() -> list[Path]:
@@ -162,7 +167,18 @@ def load_graph(graph: str) -> Graph:
     modes = tuple(data.get("modes") or MODES)
     if not set(modes) <= set(MODES):
         raise LaunchError(f"{path}: 'modes' must be a list of {', '.join(MODES)}, got {list(modes)}")
-    return Graph(path, tuple(nodes), plant, params, modes)
+    containers = data.get("containers") or {}
+    named = {n.container for n in nodes if n.container}
+    if not isinstance(containers, dict) or not set(containers) <= named:
+        raise LaunchError(f"{path}: 'containers' maps container names ({', '.join(sorted(named)) or 'none'}) "
+                          f"to their settings, got {containers!r}")
+    settings = {}
+    for name, values in containers.items():
+        try:
+            settings[name] = RealtimeSettings.of(validate(RT_PARAMS, values or {}))
+        except ParameterError as err:
+            raise LaunchError(f"{path}: containers.{name}: {err}") from None
+    return Graph(path, tuple(nodes), plant, params, modes, settings)
 
 
 def graph_parameters(graph: Graph, mode: str, duration: float | None, observers: int = 0) -> dict[str, Any]:
@@ -303,8 +319,10 @@ class Launch:
                     resolve_executable(n.package, n.executable)
                     component_class(n.package, n.executable)
                 members = [f"{n.package}/{n.executable}:{n.name}" for n in specs]
-                argvs[name] = [sys.executable, "-m", "flexlink.ros.container", *members, "--ros-args",
-                               *ros_args]
+                rt = self.graph.containers.get(name)
+                options = rt.as_args() if rt is not None and self.layout == "graph" else []
+                argvs[name] = [sys.executable, "-m", "flexlink.ros.container", *options, *members,
+                               "--ros-args", *ros_args]
         for name, specs in self.groups().items():
             self.processes[name] = _Process(name, tuple(n.name for n in specs), argvs[name], self.out,
                                             self._lock)

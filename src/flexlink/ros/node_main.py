@@ -28,6 +28,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from flexlink.errors import FlexlinkError, ParameterError
 from flexlink.ros.executor import CallbackError, LeanExecutor
+from flexlink.rt import RealtimeSettings, apply_realtime, problems_message
 
 # How long a finishing node waits for its reliable subscribers to acknowledge what it published. Samples a
 # slow subscriber (a recorder on a loaded machine) has not yet received, or lost from a full transport
@@ -58,7 +59,8 @@ def run_node(node_factory: Callable[[], Node], args: Sequence[str] | None = None
     return run_nodes([node_factory], args)
 
 
-def run_nodes(node_factories: Sequence[Callable[[], Node]], args: Sequence[str] | None = None) -> int:
+def run_nodes(node_factories: Sequence[Callable[[], Node]], args: Sequence[str] | None = None,
+              realtime: RealtimeSettings | None = None) -> int:
     """Run nodes in this process, on one :class:`~flexlink.ros.executor.LeanExecutor`, until shutdown;
     return the exit code.
 
@@ -67,7 +69,8 @@ def run_nodes(node_factories: Sequence[Callable[[], Node]], args: Sequence[str] 
     rclpy Future) ends the process when the future completes; its result, if an int, is the exit code.
     A node with a ``stop()`` method is stopped right after spinning ends, before anything that can wait
     (the hardware bridge puts its output to 0 V there). A callback that raises ends the process with exit 1
-    and the traceback, naming the node (:class:`~flexlink.ros.executor.CallbackError`).
+    and the traceback, naming the node (:class:`~flexlink.ros.executor.CallbackError`). ``realtime`` settings
+    apply to the executor (calling) thread once the nodes exist; what cannot be applied is one warning.
     """
     rclpy.init(args=list(sys.argv if args is None else args), signal_handler_options=SignalHandlerOptions.NO)
     # installed whatever was inherited: a background job of a shell starts with SIGINT ignored
@@ -84,6 +87,9 @@ def run_nodes(node_factories: Sequence[Callable[[], Node]], args: Sequence[str] 
         # scans only what the loop allocates, and a full collection costs microseconds, not milliseconds
         gc.collect()
         gc.freeze()
+        problems = apply_realtime(realtime) if realtime is not None else []
+        if problems:
+            print(f"warning: {problems_message(problems)}", file=sys.stderr)
         dones = [d for d in (getattr(n, "done", None) for n in nodes) if d is not None]
         finished = None
         while rclpy.ok() and finished is None:

@@ -1,0 +1,79 @@
+"""flexlink.rt: the real-time knobs (parsing, refusals, applied to the calling thread only) and the periodic
+loop on absolute deadlines (overruns skip deadlines instead of queueing them)."""
+
+from __future__ import annotations
+
+import os
+import threading
+import time
+
+import pytest
+
+from flexlink.errors import ParameterError
+from flexlink.params import validate
+from flexlink.rt import RT_PARAMS, PeriodicLoop, RealtimeSettings, apply_realtime, parse_cpus
+
+
+def test_cpu_lists_parse_like_taskset_and_bad_ones_are_refused():
+    assert parse_cpus("") == ()
+    assert parse_cpus("1") == (1,)
+    assert parse_cpus("0,2-3, 2") == (0, 2, 3)
+    with pytest.raises(ParameterError, match="cpu_affinity: 'x' is not a CPU number"):
+        parse_cpus("x")
+    with pytest.raises(ParameterError, match="bad range '3-1'"):
+        parse_cpus("3-1")
+
+
+def test_settings_refuse_a_cpu_the_machine_lacks_and_priorities_out_of_range():
+    with pytest.raises(ParameterError, match=r"CPU\(s\) \[4096\] not available"):
+        RealtimeSettings.of(validate(RT_PARAMS, {"cpu_affinity": "4096"}))
+    with pytest.raises(ParameterError, match="thread_priority: must be <= 99"):
+        validate(RT_PARAMS, {"thread_priority": 100})
+    assert RealtimeSettings.of(validate(RT_PARAMS, {})) == RealtimeSettings(0, (), False)
+
+
+def test_settings_apply_to_the_calling_thread_only_or_say_why_not():
+    cpu = min(os.sched_getaffinity(0))
+    seen: dict = {}
+
+    def loop_thread() -> None:
+        seen["problems"] = apply_realtime(RealtimeSettings(10, (cpu,), False))
+        seen["policy"] = os.sched_getscheduler(0)
+        seen["cpus"] = os.sched_getaffinity(0)
+
+    before = (os.sched_getscheduler(0), os.sched_getaffinity(0))
+    worker = threading.Thread(target=loop_thread)
+    worker.start()
+    worker.join()
+    if seen["problems"]:  # an unprivileged machine: the reason is given, nothing is half-applied silently
+        assert all("Operation not permitted" in p or "not permitted" in p for p in seen["problems"])
+    else:
+        assert seen["policy"] == os.SCHED_FIFO and seen["cpus"] == {cpu}
+    assert (os.sched_getscheduler(0), os.sched_getaffinity(0)) == before  # this thread untouched
+
+
+def test_periodic_loop_keeps_absolute_deadlines_and_counts_overruns():
+    ticks: list[tuple[int, int, float]] = []
+    done = threading.Event()
+
+    def tick(k: int, periods: int) -> bool:
+        ticks.append((k, periods, time.monotonic()))
+        if k == 5:
+            time.sleep(0.05)  # a stall of 50 periods
+        if len(ticks) >= 20:
+            done.set()
+            return False
+        return True
+
+    loop = PeriodicLoop(0.001, tick, RealtimeSettings())
+    loop.start()
+    assert done.wait(60.0)
+    loop.stop()
+    ks = [k for k, _, _ in ticks]
+    assert ks == sorted(ks) and ks[0] == 1
+    # after the stall the loop jumps to the current deadline: one tick with periods > 1, no burst of 50
+    stalled = ticks[ks.index(5) + 1]
+    assert stalled[1] >= 40 and stalled[0] == 5 + stalled[1]
+    assert loop.overruns == sum(p - 1 for _, p, _ in ticks)
+    for k, _, at in ticks:
+        assert at >= loop.start_time + k * 0.001  # never before its deadline
