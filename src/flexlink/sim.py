@@ -154,7 +154,7 @@ def simulate(config: RunConfig) -> SimResult:
         **(
             {"hub_dynamics": lambda q, dq: plant.model.hub_dynamics(q, dq)}
             if config.law == "computed_torque"
-            else {}
+            else {"coupling": plant.model.coupling}
         ),
     )
     traj = make_trajectory(**config.trajectory)

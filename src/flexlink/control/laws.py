@@ -22,6 +22,52 @@ HubDynamics = Callable[[Sequence[float], Sequence[float]], tuple[float, float]]
 """(q, dq) -> (M_r*, h_r) of the reduced hub equation M_r* ddq_r + h_r = tau
 (eq. 10: h_r = C_r* + K_f* q_f)."""
 
+KF = ParamSpec("kf", 0.0, "active damping of the flexible modes: the law adds kf m.dq_f to the hub "
+               "acceleration and takes kf m.q_f out of its error variable, m = M_rf/I_t the link's coupling "
+               "(ModalDamping; 0 = the paper's hub-only law)", "1/s", low=0.0)
+
+
+class ModalDamping:
+    """The modal term shared by robust ADRC and LADRC (parameter ``kf``, the corrected laws' extension).
+
+    The ESO lumps the link's reaction into f and the laws cancel it, so the hub follows the commanded
+    acceleration a = ddq_r like a clamp and the modes obey M_ff ddq_f + D_ff dq_f + K_ff q_f = -M_fr a
+    (eq. 3 at rest): nothing damps them (zeta = 0 in the paper's model) and the tracking slowly pumps them.
+    With the coupling m = M_rf / I_t (:attr:`flexlink.model.arm.ArmModel.coupling`), the laws command
+        a = a_0 + kf m.dq_f          and track the composite error variable   s_c = s - kf m.q_f,
+    where a_0, s are the hub-only law's. Passivity: the modal energy E_f = dq_f' M_ff dq_f / 2 +
+    q_f' K_ff q_f / 2 changes at dE_f/dt = -dq_f' D_ff dq_f - (M_fr' dq_f) a, so the added term removes
+    kf I_t (m.dq_f)^2 >= 0 per second: it dissipates along the direction in which the hub exchanges
+    momentum with the link. The error variable takes the matching integral: with a = a_0 + kf m.dq_f,
+    d s_c/dt = ds/dt - kf m.dq_f is the hub-only law's, so the reaching argument (RobustADRC, eqs. 25-27;
+    LADRC's double pole) holds for s_c unchanged. On s_c = 0 the hub error obeys de + lam e = kf m.q_f:
+    the hub yields to the link's deflection (a stiffness kf lam m m' I_t adds to K_ff in E_f) instead of
+    clamping it. What it needs from the observer: q_f and dq_f (joint_states: the plant's, or on the rig
+    the bridge's modal observer), their errors entering s_c and a scaled by kf |m|; the closed loop with a
+    given observer, delay and payload is checked by `flexlink stability` (flexlink.control.stability).
+    """
+
+    __slots__ = ("kf", "m")
+
+    def __init__(self, kf: float, coupling: Sequence[float]) -> None:
+        self.kf, self.m = kf, tuple(coupling)
+        if kf > 0.0 and not self.m:
+            raise ParameterError("kf > 0 needs the link's coupling m = M_rf/I_t (the arm model); none given")
+
+    def terms(self, law: str, q: Sequence[float] | None, dq: Sequence[float] | None) -> tuple[float, float]:
+        """(kf m.q_f, kf m.dq_f) from the measured or estimated coordinates; (0, 0) for kf = 0."""
+        if self.kf == 0.0:
+            return 0.0, 0.0
+        n = len(self.m) + 1
+        if q is None or dq is None or len(q) != n or len(dq) != n:
+            raise ControlError(f"{law}: kf > 0 needs q and dq with {n} coordinates (hub and "
+                               f"{n - 1} modes), got {None if q is None else len(q)}")
+        mq = sum(c * v for c, v in zip(self.m, q[1:], strict=True))
+        mdq = sum(c * v for c, v in zip(self.m, dq[1:], strict=True))
+        if not math.isfinite(mq + mdq):
+            raise ControlError(f"{law}: non-finite modal coordinates q_f={list(q[1:])}, dq_f={list(dq[1:])}")
+        return self.kf * mq, self.kf * mdq
+
 
 # Not frozen: a frozen dataclass's __init__ goes through object.__setattr__ and costs ~0.6 us more per
 # sample than the whole law; treat instances as read-only records.
@@ -123,6 +169,7 @@ ROBUST_ADRC_PARAMS: tuple[ParamSpec, ...] = (
               "rad/(N m s^2)", low=0.0, low_open=True),
     ParamSpec("phi", 0.0, "boundary-layer width: sat(s/phi) replaces sign(s); 0 = the paper's sign",
               "rad/s", low=0.0),
+    KF,
     TORQUE_LIMIT,
 )
 
@@ -133,6 +180,7 @@ LADRC_PARAMS: tuple[ParamSpec, ...] = (
               low=0.0, low_open=True),
     ParamSpec("b0", math.sqrt(DEFAULT["b_min"] * DEFAULT["b_max"]), "nominal input gain (default: b_hat = "
               "sqrt(b_min b_max) of the default set)", "rad/(N m s^2)", low=0.0, low_open=True),
+    KF,
     TORQUE_LIMIT,
 )
 
@@ -234,11 +282,13 @@ class RobustADRC(_LawBase):
 
     name = "robust_adrc"
     SPECS = ROBUST_ADRC_PARAMS
-    __slots__ = ("_Ks", "_lam", "_phi", "_beta_eps", "_beta_m1", "_inv_b_hat")
+    __slots__ = ("_Ks", "_lam", "_phi", "_beta_eps", "_beta_m1", "_inv_b_hat", "_coupling", "_modal")
 
     def __init__(self, Ks: float, lam: float, epsilon: float, b_min: float, b_max: float, phi: float = 0.0,
-                 torque_limit: float = TORQUE_LIMIT.default) -> None:
-        self._configure(dict(Ks=Ks, lam=lam, epsilon=epsilon, b_min=b_min, b_max=b_max, phi=phi,
+                 kf: float = 0.0, torque_limit: float = TORQUE_LIMIT.default,
+                 coupling: Sequence[float] = ()) -> None:
+        self._coupling = tuple(coupling)
+        self._configure(dict(Ks=Ks, lam=lam, epsilon=epsilon, b_min=b_min, b_max=b_max, phi=phi, kf=kf,
                              torque_limit=torque_limit))
 
     @staticmethod
@@ -254,17 +304,20 @@ class RobustADRC(_LawBase):
         self._beta_eps = bt * p["epsilon"]
         self._beta_m1 = bt - 1.0
         self._inv_b_hat = 1.0 / b_hat(p["b_min"], p["b_max"])
+        self._modal = ModalDamping(p["kf"], self._coupling)
 
     def compute(self, ref: RefSample, est: tuple[float, float, float], q: Sequence[float] | None = None,
                 dq: Sequence[float] | None = None) -> ControlOutput:
-        """Torque from the reference and the ESO estimates; ``q``, ``dq`` are not used."""
+        """Torque from the reference and the ESO estimates; ``q``, ``dq`` (the modal coordinates) are used
+        only with kf > 0 (ModalDamping: s becomes the composite s_c, u_hat gains kf m.dq_f)."""
         _check_inputs(self.name, ref, est)
         q_rd, dq_rd, ddq_rd = ref
         x1, x2, f_hat = est
         lam = self._lam
+        mq, mdq = self._modal.terms(self.name, q, dq)
         de = x2 - dq_rd
-        s = de + lam * (x1 - q_rd)
-        u_hat = ddq_rd - f_hat - lam * de
+        s = de + lam * (x1 - q_rd) - mq
+        u_hat = ddq_rd - f_hat - lam * de + mdq
         k = self._Ks + self._beta_eps * abs(f_hat) + self._beta_m1 * abs(u_hat)
         phi = self._phi
         if phi > 0.0:
@@ -288,24 +341,30 @@ class LADRC(_LawBase):
 
     name = "ladrc"
     SPECS = LADRC_PARAMS
-    __slots__ = ("_wc", "_inv_b0")
+    __slots__ = ("_wc", "_inv_b0", "_coupling", "_modal")
 
-    def __init__(self, omega_c: float, b0: float, torque_limit: float = TORQUE_LIMIT.default) -> None:
-        self._configure(dict(omega_c=omega_c, b0=b0, torque_limit=torque_limit))
+    def __init__(self, omega_c: float, b0: float, kf: float = 0.0, torque_limit: float = TORQUE_LIMIT.default,
+                 coupling: Sequence[float] = ()) -> None:
+        self._coupling = tuple(coupling)
+        self._configure(dict(omega_c=omega_c, b0=b0, kf=kf, torque_limit=torque_limit))
 
     def _apply(self, p: dict[str, Any]) -> None:
         super()._apply(p)
         self._wc, self._inv_b0 = p["omega_c"], 1.0 / p["b0"]
+        self._modal = ModalDamping(p["kf"], self._coupling)
 
     def compute(self, ref: RefSample, est: tuple[float, float, float], q: Sequence[float] | None = None,
                 dq: Sequence[float] | None = None) -> ControlOutput:
-        """Torque from the reference and the ESO estimates; ``q``, ``dq`` are not used."""
+        """Torque from the reference and the ESO estimates; ``q``, ``dq`` (the modal coordinates) are used
+        only with kf > 0 (ModalDamping: s_c = s - kf m.q_f, u0 gains kf m.dq_f; the double pole at
+        -omega_c of (e, s_c) is unchanged)."""
         _check_inputs(self.name, ref, est)
         q_rd, dq_rd, ddq_rd = ref
         x1, x2, f_hat = est
         wc = self._wc
-        s = (x2 - dq_rd) + 0.5 * wc * (x1 - q_rd)
-        u0 = ddq_rd - 2.0 * wc * s
+        mq, mdq = self._modal.terms(self.name, q, dq)
+        s = (x2 - dq_rd) + 0.5 * wc * (x1 - q_rd) - mq
+        u0 = ddq_rd - 2.0 * wc * s + mdq
         return self._output(s, u0, (u0 - f_hat) * self._inv_b0)
 
 
@@ -372,9 +431,11 @@ def check_law_params(name: str, values: dict[str, Any]) -> dict[str, Any]:
     return full
 
 
-def make_law(name: str, *, hub_dynamics: HubDynamics | None = None, **params: Any) -> Law:
+def make_law(name: str, *, hub_dynamics: HubDynamics | None = None, coupling: Sequence[float] = (),
+             **params: Any) -> Law:
     """Build the law ``name`` (robust_adrc, ladrc, computed_torque) from its ParamSpec defaults overlaid
-    with ``params``; ``hub_dynamics`` is required by computed_torque only. Raises ParameterError."""
+    with ``params``; ``hub_dynamics`` is required by computed_torque only, ``coupling`` (the arm model's
+    M_rf/I_t) by robust_adrc and ladrc with kf > 0. Raises ParameterError."""
     full = check_law_params(name, params)
     cls = _LAWS[name]
     if cls is ComputedTorque:
@@ -384,7 +445,7 @@ def make_law(name: str, *, hub_dynamics: HubDynamics | None = None, **params: An
         return ComputedTorque(hub_dynamics, **full)
     if hub_dynamics is not None:
         raise ParameterError(f"{name} does not use hub_dynamics")
-    return cls(**full)
+    return cls(**full, coupling=coupling)
 
 
 class BumplessSwitch:

@@ -205,6 +205,12 @@ class ArmModel:
             raise ModelError(f"state became non-finite integrating from x = {x} with tau = {tau}")
         return out
 
+    @property
+    def coupling(self) -> tuple[float, ...]:
+        """m_hat = M_rf / I_t [rad per unit of q_f]: the hub angle that carries the link's modal momentum
+        (M_rf dq_f = I_t m_hat . dq_f), at rest; the modal damping of the laws acts along it."""
+        return tuple(float(v) for v in self.M_rf / self.I_t)
+
     def hub_dynamics(self, q: NDArray[np.float64], dq: NDArray[np.float64]) -> tuple[float, float]:
         """(M_r*(q_f), h_r(q, dq)) of the reduced hub equation M_r* ddq_r + h_r = tau (eqs. 9-10)."""
         return _hub_dynamics(np.asarray(q, dtype=float), np.asarray(dq, dtype=float), *self._terms)
