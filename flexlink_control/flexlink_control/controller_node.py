@@ -1,10 +1,12 @@
 """``controller``: the hub control law (flexlink.control.laws) on the ESO estimate and the reference.
 
 Subscribes ``eso/estimate``, ``reference`` and ``joint_states`` (computed torque uses the measured q, dq
-with the controller's own arm model, parameters ``model.*``); publishes ``torque_command`` (Float64) and
+with the controller's own arm model, parameters ``model.*``; robust ADRC and LADRC with ``kf`` > 0 use the
+state's q_f, dq_f along that model's coupling M_rf/I_t); publishes ``torque_command`` (Float64) and
 ``controller/status`` stamped with the state's stamp. A command is computed once per stamp, when the
-inputs the law needs (estimate and reference; for computed_torque joint_states and reference) carry the
-same stamp, so in lockstep the output depends on the samples only, not on their arrival order.
+inputs the law needs (estimate and reference, plus joint_states with kf > 0; for computed_torque
+joint_states and reference) carry the same stamp, so in lockstep the output depends on the samples only,
+not on their arrival order.
 
 Stale input: each joint_states sample that cannot be answered yet is checked. If a needed input is then
 older than ``stale_timeout`` relative to that state's stamp, the controller publishes
@@ -122,7 +124,8 @@ class ControllerNode(Node):
     # --- parameters -----------------------------------------------------------------------------------
     def _make_law(self, values: dict, model: ArmModel) -> Law:
         law = values["law"]
-        extra = {"hub_dynamics": model.hub_dynamics} if law == "computed_torque" else {}
+        extra = {"hub_dynamics": model.hub_dynamics} if law == "computed_torque" else \
+            {"coupling": model.coupling}
         return make_law(law, **law_values(law, values), **extra)
 
     def _apply(self, changes: dict, merged: dict) -> None:
@@ -155,8 +158,12 @@ class ControllerNode(Node):
         self._step(name == "joint_states")
 
     def _needed(self) -> list[tuple[str, tuple | None]]:
-        names = ("joint_states", "reference") if self.law.name == "computed_torque" else \
-            ("estimate", "reference")
+        if self.law.name == "computed_torque":
+            names: tuple[str, ...] = ("joint_states", "reference")
+        elif self.law.params.get("kf", 0.0) > 0.0:  # modal damping: the state's q_f, dq_f too
+            names = ("estimate", "reference", "joint_states")
+        else:
+            names = ("estimate", "reference")
         return [(n, self._inputs[n]) for n in names]
 
     # --- output ---------------------------------------------------------------------------------------

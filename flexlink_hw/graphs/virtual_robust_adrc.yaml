@@ -39,6 +39,9 @@ parameters:
       lambda: 20.0
       Ks: 1.0
       phi: 0.05  # boundary layer: sign(s) chatters through the encoder's quantisation
+      # hub-only here: modal damping acts along the controller's model.* coupling, which is the Table I
+      # arm's until the FLEXGAGE's is set (flexlink_hw/README.md, rig model identification)
+      kf: 0.0
       torque_limit: 0.7  # N m, about 5.5 V at rest: inside the bridge's 6 V voltage_limit
   trajectory:
     ros__parameters:

@@ -54,7 +54,8 @@ def bench_step_cost() -> None:
 
     def ours() -> None:
         eso = ESO(omega0, b0, h)
-        law = make_law("robust_adrc", Ks=1.0, lam=20.0, epsilon=0.0, b_min=40.0, b_max=55.0, torque_limit=5.0)
+        law = make_law("robust_adrc", Ks=1.0, lam=20.0, epsilon=0.0, b_min=40.0, b_max=55.0, kf=0.0,
+                       torque_limit=5.0)  # hub-only, as pyadrc
         u = 0.0
         for k in range(samples):
             est = eso.update(1e-4 * k, u)

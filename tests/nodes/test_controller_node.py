@@ -57,7 +57,7 @@ class Inputs:
 @pytest.fixture
 def ctl(ros):
     io = Inputs(ros)
-    node = ros.node(ControllerNode, use_sim_time=True)
+    node = ros.node(ControllerNode, use_sim_time=True, kf=0.0)  # hub-only: the node's pairing and switching
     io.connect(node)
     return node, io
 
@@ -68,7 +68,7 @@ def test_one_command_per_stamp_from_inputs_with_that_stamp_equal_to_the_core_law
     io.send(4 * MS, est=None, js=False, clock=False)  # an older reference does not pair with it
     io.send(5 * MS, est=None, js=False, clock=False)
     status = io.status_number(1)
-    expected = make_law("robust_adrc").compute(REF, EST)
+    expected = make_law("robust_adrc", kf=0.0).compute(REF, EST)
     assert to_ns(status.header.stamp) == 5 * MS
     assert (status.law, status.s, status.u0, status.tau_unsaturated, status.tau, status.saturated,
             status.lyapunov, status.stale) == (
@@ -94,7 +94,7 @@ def test_stale_input_commands_zero_torque_and_is_flagged_until_fresh_inputs_retu
     assert "estimate is 0.100 s old" in warning[0] and "reference is 0.100 s old" in warning[0]
     io.send(1101 * MS, js=False)
     fresh = io.status_number(3)
-    assert not fresh.stale and fresh.tau == make_law("robust_adrc").compute(REF, EST).tau
+    assert not fresh.stale and fresh.tau == make_law("robust_adrc", kf=0.0).compute(REF, EST).tau
     io.send(1102 * MS)
     assert not io.status_number(4).stale
     assert node.stale_count == 1
@@ -108,7 +108,7 @@ def test_law_switch_hands_the_torque_over_without_a_step(ros, ctl):
     assert ros.set_param("controller", "law", "ladrc").successful
     io.send(2 * MS)
     first = io.status_number(2)
-    target = make_law("ladrc").compute(REF, EST).tau
+    target = make_law("ladrc", kf=0.0).compute(REF, EST).tau
     assert first.law == "ladrc"
     assert first.tau == pytest.approx(before.tau + 0.25 * (target - before.tau), rel=1e-12)
 
@@ -121,7 +121,7 @@ def test_law_switches_at_run_time_from_the_current_parameters(ros, ctl):
     io.send(1 * MS)
     status = io.status_number(1)
     assert status.law == "ladrc"
-    assert status.tau == make_law("ladrc", omega_c=60.0).compute(REF, EST).tau
+    assert status.tau == make_law("ladrc", omega_c=60.0, kf=0.0).compute(REF, EST).tau
     assert ros.set_param("controller", "law", "computed_torque").successful
     io.send(2 * MS)
     status = io.status_number(2)
@@ -138,8 +138,8 @@ def test_lambda_is_the_core_lam_and_retuned_gains_act_at_the_next_sample(ros, ct
     assert ros.set_param("controller", "Ks", 1).successful
     io.send(2 * MS)
     after = io.status_number(2)
-    assert before.tau == make_law("robust_adrc").compute(REF, EST).tau
-    assert after.tau == make_law("robust_adrc", lam=20.0, Ks=1.0).compute(REF, EST).tau
+    assert before.tau == make_law("robust_adrc", kf=0.0).compute(REF, EST).tau
+    assert after.tau == make_law("robust_adrc", lam=20.0, Ks=1.0, kf=0.0).compute(REF, EST).tau
     assert ros.get_param("controller", "lambda") == 20.0
 
 
@@ -159,7 +159,7 @@ def test_refused_changes_say_why_and_change_nothing(ros, ctl, name, value, reaso
     assert not result.successful and reason in result.reason
     assert node.law is law_before and dict(node.p) == params_before
     io.send(1 * MS)
-    assert io.status_number(1).tau == make_law("robust_adrc").compute(REF, EST).tau
+    assert io.status_number(1).tau == make_law("robust_adrc", kf=0.0).compute(REF, EST).tau
 
 
 def test_both_ends_of_the_gain_band_change_together_atomically(ros, ctl):
@@ -167,3 +167,16 @@ def test_both_ends_of_the_gain_band_change_together_atomically(ros, ctl):
     assert not ros.set_param("controller", "b_min", 60.0).successful  # 60 > b_max = 55 on its own
     assert ros.set_params_atomically("controller", b_min=60.0, b_max=70.0).successful
     assert (node.law.params["b_min"], node.law.params["b_max"]) == (60.0, 70.0)
+
+
+def test_with_kf_the_law_pairs_the_state_too_and_uses_its_modal_coordinates(ros):
+    io = Inputs(ros)
+    node = ros.node(ControllerNode, use_sim_time=True, kf=20.0)
+    io.connect(node)
+    io.send(5 * MS, js=False)  # estimate and reference alone: kf > 0 needs the state of that stamp
+    io.send(5 * MS, est=None, ref=None)
+    status = io.status_number(1)
+    model = ArmModel(TABLE_I)
+    expected = make_law("robust_adrc", kf=20.0, coupling=model.coupling).compute(REF, EST, Q, DQ)
+    assert to_ns(status.header.stamp) == 5 * MS and status.tau == expected.tau and status.s == expected.s
+    assert status.tau != make_law("robust_adrc", kf=0.0).compute(REF, EST).tau

@@ -50,7 +50,7 @@ def test_lockstep_graph_reproduces_the_batch_closed_loop(ros):
     error = a["q"][:, 0] - a["ref"][:, 0]
     batch_error = batch.q[:, 0] - batch.ref[:, 0]
     np.testing.assert_allclose(error, batch_error, rtol=0, atol=1e-15)
-    assert np.max(np.abs(error)) < 1e-3  # the default set tracks the move (tests/unit/test_sim.py)
+    assert np.max(np.abs(error)) < 2e-3  # the default set tracks the move, the hub yielding to damp the link
 
 
 @pytest.mark.parametrize("law", ["ladrc", "computed_torque"])

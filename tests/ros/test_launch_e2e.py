@@ -26,7 +26,7 @@ def test_lockstep_launch_tracks_and_matches_the_batch_simulation(ros_env):
     result = json.loads(done.stdout.strip().splitlines()[-1])
     assert result["samples"]["aligned"] == 2001  # t = 0 .. 2 s at 1 kHz, none lost
     graph = result["metrics"]["q_r"]
-    assert graph["MAE"] < 1e-3
+    assert graph["MAE"] < 2e-3  # the hub yields about 1 mrad to damp the link (kf)
     batch = batch_run("robust_adrc", duration=2.0).metrics()["q_r"]
     # same core objects in the same order: the graph reproduces the batch loop
     assert graph["MAE"] == pytest.approx(batch["MAE"], rel=1e-6, abs=1e-12)

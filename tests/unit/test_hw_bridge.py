@@ -87,7 +87,7 @@ def run_closed_loop() -> dict[str, np.ndarray | list]:
     board = VirtualBoard(paced=False, seed=0)
     bridge = bridge_on(board)
     eso = ESO(omega0=100.0, b0=434.74, h=H)
-    law = make_law("robust_adrc", b_min=350, b_max=540, lam=20, Ks=1, phi=0.05, torque_limit=0.7)
+    law = make_law("robust_adrc", b_min=350, b_max=540, lam=20, Ks=1, phi=0.05, kf=0.0, torque_limit=0.7)
     trajectory = make_trajectory(t0=1.0)  # quintic 0 -> pi/4 in 5 s
     bridge.start()
     frames, truth, ref, commands = [], [], [], []

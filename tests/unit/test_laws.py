@@ -27,7 +27,10 @@ from flexlink.control import (
 )
 from flexlink.control.presets import DEFAULT, PAPER
 from flexlink.errors import ControlError, ParameterError
+from flexlink.model.arm import ArmModel, ArmParameters
 from flexlink.trajectory import Quintic, RefSample, Sine
+
+COUPLING = ArmModel(ArmParameters.from_values()).coupling  # m = M_rf / I_t of the Table I arm
 
 H = 1e-3
 B_MIN, B_MAX = 4.0 / 3.0, 3.0  # b_hat = 2, beta = 1.5
@@ -266,7 +269,7 @@ def test_ladrc_tracks_and_reports_pd_term():
 
 @pytest.mark.parametrize("name", ["robust_adrc", "ladrc"])
 def test_saturation_clips_and_flags(name):
-    law = make_law(name, torque_limit=0.5)
+    law = make_law(name, torque_limit=0.5, kf=0.0)
     far = law.compute(RefSample(100.0, 0.0, 0.0), (0.0, 0.0, 50.0))
     assert abs(far.tau_unsaturated) > 0.5 and far.saturated
     assert far.tau == math.copysign(0.5, far.tau_unsaturated)
@@ -291,23 +294,25 @@ def test_set_params_refusal_leaves_params_unchanged():
 
 
 def test_b_min_equal_b_max_is_allowed_as_remark1():
-    law = make_law("robust_adrc", b_min=2.0, b_max=2.0)
+    law = make_law("robust_adrc", b_min=2.0, b_max=2.0, kf=0.0)
     assert law.params["b_min"] == law.params["b_max"] == 2.0
 
 
 def test_integer_accepted_for_float_param():
-    law = make_law("robust_adrc")
+    law = make_law("robust_adrc", coupling=COUPLING)
     law.set_params(Ks=1, b_max=60)
     assert law.params["Ks"] == 1.0 and isinstance(law.params["Ks"], float)
     assert isinstance(RobustADRC(1, 2, 0, 1, 4).params["lam"], float)
 
 
 def test_make_law_defaults_names_and_errors():
-    law = make_law("robust_adrc")
-    assert {k: law.params[k] for k in ("Ks", "lam", "epsilon", "b_min", "b_max")} == {
+    law = make_law("robust_adrc", coupling=COUPLING)
+    assert {k: law.params[k] for k in ("Ks", "lam", "epsilon", "b_min", "b_max", "kf")} == {
         k: v for k, v in DEFAULT.items() if k != "omega0"}
     assert law.params["phi"] == 0.0
-    assert make_law("ladrc").name == "ladrc"
+    assert make_law("ladrc", coupling=COUPLING).name == "ladrc"
+    with pytest.raises(ParameterError, match="kf > 0 needs the link's coupling"):
+        make_law("ladrc")
     ct = make_law("computed_torque", hub_dynamics=rigid_hub, Kp=10)
     assert ct.params == {"Kp": 10.0, "Kd": 20.0, "torque_limit": 10.0}
     with pytest.raises(ParameterError, match="unknown law 'pid'.*robust_adrc"):
@@ -320,7 +325,7 @@ def test_make_law_defaults_names_and_errors():
 
 @pytest.mark.parametrize("est", [(math.nan, 0.0, 0.0), (0.0, 0.0, math.inf), (0.0, None, 0.0)])
 def test_nonfinite_inputs_raise(est):
-    for law in (make_law("robust_adrc"), make_law("ladrc")):
+    for law in (make_law("robust_adrc", kf=0.0), make_law("ladrc", kf=0.0)):
         with pytest.raises(ControlError):
             law.compute(RefSample(0.0, 0.0, 0.0), est)
 
@@ -328,8 +333,8 @@ def test_nonfinite_inputs_raise(est):
 def test_bumpless_switch_hands_the_torque_over_linearly_then_is_the_new_law():
     from flexlink.control.laws import BumplessSwitch
 
-    old = make_law("ladrc", omega_c=20.0, b0=B_HAT, torque_limit=1e3)
-    new = make_law("robust_adrc", torque_limit=1e3)
+    old = make_law("ladrc", omega_c=20.0, b0=B_HAT, torque_limit=1e3, kf=0.0)
+    new = make_law("robust_adrc", torque_limit=1e3, kf=0.0)
     ref, est = RefSample(0.3, 0.1, 0.0), (0.25, 0.05, 1.0)
     t_old, t_new = old.compute(ref, est).tau, new.compute(ref, est).tau
     switch = BumplessSwitch(old, new, samples=4)
@@ -341,3 +346,36 @@ def test_bumpless_switch_hands_the_torque_over_linearly_then_is_the_new_law():
     assert abs(taus[0] - t_old) == pytest.approx(abs(t_new - t_old) / 4)
     with pytest.raises(ParameterError):
         BumplessSwitch(old, new, samples=0)
+
+
+def test_modal_damping_terms_enter_the_error_variable_and_the_acceleration():
+    # ModalDamping: s_c = s - kf m.q_f, u = u_hub_only + kf m.dq_f, for both laws
+    q, dq = [0.3, 0.002, -0.0004], [0.2, 0.05, 0.01]
+    mq = sum(c * v for c, v in zip(COUPLING, q[1:], strict=True))
+    mdq = sum(c * v for c, v in zip(COUPLING, dq[1:], strict=True))
+    ref, est = RefSample(0.35, 0.1, 0.1), (0.3, 0.2, -0.4)
+    for name in ("robust_adrc", "ladrc"):
+        hub = make_law(name, kf=0.0, phi=0.5, torque_limit=1e3) if name == "robust_adrc" else \
+            make_law(name, kf=0.0, torque_limit=1e3)
+        damped = make_law(name, kf=20.0, coupling=COUPLING, torque_limit=1e3,
+                          **({"phi": 0.5} if name == "robust_adrc" else {}))
+        a, b = hub.compute(ref, est), damped.compute(ref, est, q, dq)
+        assert b.s == pytest.approx(a.s - 20.0 * mq, rel=1e-12)
+        if name == "ladrc":  # u0 = ddq_rd - 2 wc s_c + kf m.dq_f
+            assert b.u0 == pytest.approx(a.u0 + 2 * 80.0 * 20.0 * mq + 20.0 * mdq, rel=1e-12)
+        else:  # u_hat = ddq_rd - f_hat - lam de + kf m.dq_f
+            assert b.u0 == pytest.approx(a.u0 + 20.0 * mdq, rel=1e-12)
+        with pytest.raises(ControlError, match="kf > 0 needs q and dq with 3 coordinates"):
+            damped.compute(ref, est)
+
+
+def test_modal_damping_removes_energy_from_the_link_along_the_coupling():
+    # dE_f/dt = -dq_f' D dq_f - (M_fr' dq_f) a: the added acceleration kf m.dq_f contributes
+    # -kf I_t (m.dq_f)^2 <= 0 whatever the modal velocity (eq. 3 at rest, D = 0)
+    model = ArmModel(ArmParameters.from_values())
+    rng = np.random.default_rng(1)
+    for dq_f in rng.standard_normal((20, model.n - 1)):
+        a_damp = 20.0 * float(np.dot(COUPLING, dq_f))
+        power = -float(model.M_rf @ dq_f) * a_damp
+        assert power == pytest.approx(-20.0 * model.I_t * float(np.dot(COUPLING, dq_f)) ** 2, rel=1e-12)
+        assert power <= 0.0

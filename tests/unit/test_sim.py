@@ -55,12 +55,21 @@ def test_plant_raises_when_the_state_leaves_the_model():
             plant.advance(0.0)
 
 
-def test_default_robust_adrc_tracks_the_default_move_to_well_under_a_milliradian():
-    r = run("robust_adrc")
+def test_hub_only_robust_adrc_tracks_the_default_move_to_well_under_a_milliradian():
+    r = run("robust_adrc", kf=0.0)  # the paper's hub-only law
     m = r.metrics()["q_r"]
     assert m["MAE"] < 2e-4 and m["SSE"] < 1e-4
     assert r.ref[-1, 0] == pytest.approx(math.pi / 4)
     assert not r.saturated.any()
+
+
+@pytest.mark.parametrize("law", ["robust_adrc", "ladrc"])
+def test_default_set_lets_the_hub_yield_to_damp_the_link_and_settles(law):
+    # kf = 20: on the composite surface the hub error follows kf m.q_f / lam during the move (measured
+    # 1.15-1.19 mrad at most), the price of taking energy out of the link; it settles as the link does
+    m = run(law).metrics()
+    assert m["q_r"]["MAE"] < 2e-3 and m["q_r"]["SSE"] < 2e-4
+    assert m["q_f1"]["MAE"] < run(law, kf=0.0).metrics()["q_f1"]["MAE"]
 
 
 def test_paper_set_saturates_and_barely_tracks_on_the_modelled_arm():
@@ -72,7 +81,7 @@ def test_paper_set_saturates_and_barely_tracks_on_the_modelled_arm():
 
 @pytest.mark.parametrize("law", ["ladrc", "computed_torque"])
 def test_baselines_track_the_default_move(law):
-    assert run(law).metrics()["q_r"]["MAE"] < 1e-3
+    assert run(law, **({} if law == "computed_torque" else {"kf": 0.0})).metrics()["q_r"]["MAE"] < 1e-3
 
 
 def test_same_seed_gives_identical_runs_and_another_seed_differs():
@@ -89,7 +98,7 @@ def test_eso_estimates_track_the_plant_in_closed_loop():
 
 
 def test_payload_change_mid_run_is_rejected_by_the_robust_law():
-    r = run("robust_adrc", payload_time=2.0, payload_Mc=0.6)
+    r = run("robust_adrc", payload_time=2.0, payload_Mc=0.6, kf=0.0)
     assert r.metrics()["q_r"]["MAE"] < 2e-4
 
 
@@ -138,8 +147,15 @@ def _peak(r, start: float, end: float) -> float:
 def test_eso_loops_pump_the_undamped_first_mode(law):
     # Finding: on the paper's undamped model (zeta = 0) the ESO-based loops add negative damping to mode 1;
     # the residual vibration after the move grows (the 10 s default run only shows its start).
-    r = run(law, duration=20.0)
+    r = run(law, duration=20.0, kf=0.0)
     assert _peak(r, 15.0, 20.0) > 3 * _peak(r, 5.0, 10.0)
+
+
+@pytest.mark.parametrize("law", ["robust_adrc", "ladrc"])
+def test_modal_damping_makes_the_vibration_decay_on_the_undamped_model(law):
+    r = run(law, duration=20.0)  # zeta = 0, the default kf = 20 (LADRC decays slower: 0.57x in 10 s)
+    assert _peak(r, 15.0, 20.0) < 0.8 * _peak(r, 5.0, 10.0)
+    assert _peak(r, 15.0, 20.0) < 0.01 * _peak(run(law, duration=20.0, kf=0.0), 15.0, 20.0)
 
 
 @pytest.mark.parametrize("law", ["robust_adrc", "ladrc", "computed_torque"])

@@ -22,7 +22,7 @@ HubDynamics = Callable[[Sequence[float], Sequence[float]], tuple[float, float]]
 """(q, dq) -> (M_r*, h_r) of the reduced hub equation M_r* ddq_r + h_r = tau
 (eq. 10: h_r = C_r* + K_f* q_f)."""
 
-KF = ParamSpec("kf", 0.0, "active damping of the flexible modes: the law adds kf m.dq_f to the hub "
+KF = ParamSpec("kf", DEFAULT["kf"], "active damping of the flexible modes: the law adds kf m.dq_f to the hub "
                "acceleration and takes kf m.q_f out of its error variable, m = M_rf/I_t the link's coupling "
                "(ModalDamping; 0 = the paper's hub-only law)", "1/s", low=0.0)
 

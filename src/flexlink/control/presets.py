@@ -19,6 +19,7 @@ PAPER: Final[Mapping[str, float]] = MappingProxyType({
     "b_min": 5e-3,
     "b_max": 10.0,
     "lam": 0.1,
+    "kf": 0.0,
 })
 """Simulation values of Section 4: omega0 = 250 rad/s (the best of Tables II-III), Ks = 0.018 (Table IV),
 epsilon = 1, b_m = 5e-3, b_M = 10, lambda = 0.1 (the f != f_hat, b != b_hat case, Fig. 7 / Table VI)."""
@@ -29,6 +30,7 @@ PAPER_EXPERIMENT: Final[Mapping[str, float]] = MappingProxyType({
     "b_min": 5e-3,
     "b_max": 10.0,
     "lam": 0.2,
+    "kf": 0.0,
 })
 """Experimental values of Section 5 (Quanser FLEXGAGE). The paper does not state omega0 for the rig."""
 
@@ -39,6 +41,7 @@ DEFAULT: Final[Mapping[str, float]] = MappingProxyType({
     "b_min": 40.0,
     "b_max": 55.0,
     "lam": 40.0,
+    "kf": 20.0,
 })
 """Default set, designed for the modelled Table I arm (derivation in README.md, "Parameter sets"):
 
@@ -50,6 +53,11 @@ DEFAULT: Final[Mapping[str, float]] = MappingProxyType({
 - epsilon = 0: the relative bound of A1 is useless near f_hat = 0, so the estimation error is covered by
   the absolute margin instead: Ks = 1.0 rad/s^2 is twice eq26_min_Ks(F = 0.5) with F the largest
   |f - f_hat| of the default run (0.46 rad/s^2; tests/unit/test_presets.py re-measures it).
+- kf = 20 1/s: active damping of the flexible modes (flexlink.control.laws.ModalDamping), for robust ADRC
+  and LADRC alike. Without it (the paper's hub-only law, kf = 0) the undamped first mode is pumped and a
+  60 s default move ends with q_r MAE 0.30 rad; with kf = 20 the 60 s runs at Mc = 0 and 0.3 kg and with a
+  payload change to 1 kg end with q_r SSE below 1.2e-5 rad and q_f1 SSE below 3e-5 m, the vibration
+  decaying (README "Parameter sets"). 40 damps faster but doubles the hub's excursion during the move.
 """
 
 PRESETS: Final[Mapping[str, Mapping[str, float]]] = MappingProxyType({
