@@ -56,7 +56,7 @@ from flexlink.ros.node_main import run_node
 from flexlink.ros.params import declare_specs
 from flexlink.ros.qos import CLOCK_QOS, CONTROL_QOS, INPUT_QOS, SUMMARY_QOS
 from flexlink.rt import RT_PARAMS, PeriodicLoop, RealtimeSettings, problems_message
-from flexlink.sim import SIM_PARAMS
+from flexlink.sim import SIM_PARAMS, hub_measurement
 from flexlink_msgs.msg import ControllerStatus
 
 NODE_PARAMS: tuple[ParamSpec, ...] = (
@@ -212,7 +212,7 @@ class PlantNode(Node):
         k = self.plant.steps
         ns = k * self._h_ns if self._lockstep else self._system.now().nanoseconds
         q = self.plant.q.tolist()
-        q[0] += self.p["noise_std"] * self._draws.noise(k)
+        q[0] = hub_measurement(q[0], self.p["noise_std"] * self._draws.noise(k), self.p["encoder_counts"])
         self._waiting = self._lockstep or self.phase == "closing"
         self._since = self._last_publish = time.monotonic()
         self._stamp_ns = ns

@@ -2,10 +2,10 @@
 
 One control period of h seconds (default 1 ms, the paper's and the rig's rate):
 
-    y_k      = q_r(t_k) + noise                      encoder reading
+    y_k      = Q(q_r(t_k) + noise)                   encoder reading (Q: rounding to the encoder's step)
     est_k    = ESO.update(y_k, tau_{k-1})           current-observer form, fed the applied torque
     ref_k    = trajectory.sample(t_k)
-    tau_k    = law.compute(ref_k, est_k, q_k, dq_k)  saturated
+    tau_k    = law.compute(ref_k, est_k, q_k, dq_k)  saturated; q_k = [y_k, q_f], what joint_states carries
     x_{k+1}  = plant.advance(tau_k, d_k)             torque held over the period, d_k = sigma_d randn
 
 The parameters of one run are validated in one place (:class:`RunConfig`), so `flexlink simulate`, the
@@ -45,11 +45,23 @@ SIM_PARAMS: tuple[ParamSpec, ...] = (
         low=0.0,
     ),
     ParamSpec("noise_std", 0.0, "standard deviation of the hub angle measurement noise", "rad", low=0.0),
+    ParamSpec("encoder_counts", 0, "hub encoder resolution: the measured hub angle (noise included) is "
+              "rounded to a multiple of 2 pi / encoder_counts (0: not quantised; the SRV02 has 4096)", low=0),
     ParamSpec("seed", 0, "seed of the disturbance and noise generator", low=0),
     ParamSpec("payload_time", 0.0, "time of a payload change (0: none)", "s", low=0.0),
     ParamSpec("payload_Mc", 0.3, "payload mass after the change", "kg", low=0.0),
 )
 LAWS = LAW_NAMES
+
+
+def hub_measurement(q_r: float, noise: float, encoder_counts: int) -> float:
+    """The measured hub angle: q_r plus noise, rounded to the encoder's step 2 pi / encoder_counts (the
+    nearest count, i.e. a centred quantiser: RMS error step / sqrt(12) = 0.44 mrad for 4096 counts)."""
+    y = q_r + noise
+    if encoder_counts:
+        step = 2.0 * math.pi / encoder_counts
+        y = round(y / step) * step
+    return y
 
 
 @dataclass(frozen=True)
@@ -165,6 +177,7 @@ def simulate(config: RunConfig) -> SimResult:
     disturbance = (sim["disturbance_std"] * rng.standard_normal(steps)).tolist()
     noise = (sim["noise_std"] * rng.standard_normal(steps)).tolist()
     payload_step = round(sim["payload_time"] / h) if sim["payload_time"] > 0 else -1
+    counts = sim["encoder_counts"]
 
     states, refs, ests, outs, f_true = [], [], [], [], []
     u_prev = 0.0
@@ -172,9 +185,11 @@ def simulate(config: RunConfig) -> SimResult:
         if k == payload_step:
             plant.set_payload(Mc=sim["payload_Mc"])
         x = plant.x
-        e = eso.update(float(x[0]) + noise[k], u_prev)
+        q = x[:n].copy()
+        q[0] = hub_measurement(float(x[0]), noise[k], counts)
+        e = eso.update(float(q[0]), u_prev)
         r = traj.sample(k * h)
-        out = law.compute(r, e, x[:n], x[n:])
+        out = law.compute(r, e, q, x[n:])
         plant.advance(out.tau, disturbance[k])
         states.append(x)
         refs.append(r)

@@ -208,8 +208,12 @@ class Ros:
         self.wait_for(node.done.done, what="the end of the lockstep run")
         assert node.done.result() == 0
         samples = node.stats["samples"]
-        self.wait_for(lambda: all(len(recs[t]) >= samples for t in topics if t != "/clock"),
-                      what=f"{samples} samples on every topic")
+        try:
+            self.wait_for(lambda: all(len(recs[t]) >= samples for t in topics if t != "/clock"),
+                          what=f"{samples} samples on every topic")
+        except AssertionError as err:
+            counts = {t: len(recs[t]) for t in topics}
+            raise AssertionError(f"{err}; received {counts}, plant stats {node.stats}") from None
         out = {name: rec.snapshot() for name, rec in recs.items()}
         for rec in recs.values():
             self.helper.destroy_subscription(rec.sub)

@@ -177,3 +177,14 @@ def test_realtime_with_an_answering_controller_meets_its_deadlines(ros):
     assert s["deadline_misses"] <= 2
     assert len(plant.latencies) >= s["samples"] - s["deadline_misses"]
     assert 0.0 < s["latency_ms_p50"] < 1e3
+
+
+def test_encoder_counts_quantise_the_published_hub_angle_as_the_batch_loop_does(ros):
+    from flexlink.sim import run as batch_run
+
+    step = 2 * math.pi / 4096
+    out = ros.lockstep(0.3, plant={"encoder_counts": 4096}, controller={"law": "ladrc"})
+    hub = np.array([m.position[0] for m in out["joint_states"]])
+    assert np.allclose(hub / step, np.round(hub / step), atol=1e-9)  # every reading is a whole count
+    batch = batch_run("ladrc", duration=0.3, encoder_counts=4096)
+    np.testing.assert_allclose([m.data for m in out["torque_command"]], batch.tau, rtol=0, atol=1e-12)

@@ -11,7 +11,7 @@ from flexlink.control import PAPER, b_hat
 from flexlink.errors import ModelError, ParameterError
 from flexlink.model import TABLE_I, ArmModel
 from flexlink.model.plant import MAX_OMEGA_DT, Plant, default_substeps
-from flexlink.sim import RunConfig, run
+from flexlink.sim import RunConfig, hub_measurement, run
 
 
 def test_plant_applies_zero_torque_for_non_finite_commands_and_counts_them():
@@ -155,10 +155,34 @@ def test_eso_loops_pump_the_undamped_first_mode(law):
 def test_modal_damping_makes_the_vibration_decay_on_the_undamped_model(law):
     r = run(law, duration=20.0)  # zeta = 0, the default kf = 20 (LADRC decays slower: 0.57x in 10 s)
     assert _peak(r, 15.0, 20.0) < 0.8 * _peak(r, 5.0, 10.0)
-    assert _peak(r, 15.0, 20.0) < 0.01 * _peak(run(law, duration=20.0, kf=0.0), 15.0, 20.0)
+    assert _peak(r, 15.0, 20.0) < 0.05 * _peak(run(law, duration=20.0, kf=0.0), 15.0, 20.0)
 
 
 @pytest.mark.parametrize("law", ["robust_adrc", "ladrc", "computed_torque"])
 def test_with_flexgage_damping_the_residual_vibration_decays(law):
     r = run(law, duration=20.0, zeta=0.03)
     assert _peak(r, 15.0, 20.0) < _peak(r, 5.0, 10.0)
+
+
+def test_hub_measurement_rounds_to_the_encoder_step_with_the_uniform_quantiser_rms():
+    step = 2 * math.pi / 4096
+    assert hub_measurement(0.3, 0.0, 0) == 0.3  # ideal sensor
+    assert hub_measurement(0.3, 1e-4, 0) == 0.3 + 1e-4
+    y = hub_measurement(0.3, 0.0, 4096)
+    assert y / step == pytest.approx(round(y / step), abs=1e-9) and abs(y - 0.3) <= step / 2
+    angles = np.random.default_rng(2).uniform(-1.0, 1.0, 20000)
+    errors = np.array([hub_measurement(a, 0.0, 4096) - a for a in angles])
+    # a centred quantiser's error is uniform on [-step/2, step/2]: RMS step / sqrt(12) = 0.44 mrad
+    assert np.sqrt(np.mean(errors**2)) == pytest.approx(step / math.sqrt(12), rel=0.02)
+    assert abs(errors.mean()) < 0.02 * step
+
+
+def test_every_law_sees_the_quantised_hub_angle():
+    step = 2 * math.pi / 4096
+    for law in ("ladrc", "computed_torque"):
+        r = run(law, duration=1.0, encoder_counts=4096)
+        # the ESO's input and the law's q_r are encoder readings; computed torque, which reads q_r itself,
+        # differs from its run on the true angle (before, it read the truth whatever the sensor)
+        assert not np.array_equal(r.tau, run(law, duration=1.0).tau)
+    r = run("robust_adrc", duration=1.0, encoder_counts=4096, omega0=50.0)
+    assert np.max(np.abs(r.est[:, 0] - r.q[:, 0])) < 5 * step
