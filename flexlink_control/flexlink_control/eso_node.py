@@ -4,6 +4,13 @@ Subscribes ``joint_states``; publishes ``eso/estimate`` stamped with the state's
 ``ESO.update(q_r, effort[0])``: the measured hub angle and the torque applied over the period that ended
 at the sample. The observer starts at the first sample's measured angle.
 
+Gaps: the observer advances by the stamp difference, in whole periods h counted from the first sample's
+stamp (ESO.update with ``periods``: the gap's own discretisation), so a sample lost, or a period the plant
+integrated without publishing (an overrun), does not put its model of time off by a period. A stamp more
+than ``max_gap`` after the last one is refused (one far-future stamp cannot move the observer's time base
+ahead of every later sample); ``GAP_RESYNC`` consecutive refusals mean time really moved on (a restarted
+plant), and the observer restarts at the measured angle.
+
 Bad input: a JointState with wrong names or lengths, non-finite values or a stamp older than the last
 one is rejected (counted, throttled warning; the estimate is unchanged and nothing is published). A
 repeated stamp (the plant repeats state 0 until the loop closes) re-publishes the estimate of that stamp.
@@ -18,21 +25,32 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from flexlink.control import ESO, ESO_PARAMS
-from flexlink.ros.convert import MessageError, eso_estimate, joint_sample
+from flexlink.params import ParamSpec
+from flexlink.ros.convert import MessageError, eso_estimate, joint_sample, seconds_to_ns
 from flexlink.ros.node_main import run_node
 from flexlink.ros.params import declare_specs
 from flexlink.ros.qos import CONTROL_QOS, INPUT_QOS
 from flexlink_msgs.msg import EsoEstimate
 
+NODE_PARAMS = (
+    ParamSpec("max_gap", 0.1, "a sample stamped more than this after the last one is refused as a bad stamp "
+              "(GAP_RESYNC in a row restart the observer)", "s", low=0.0, low_open=True),
+)
 READ_ONLY = ("h",)
+GAP_RESYNC = 10  # consecutive samples beyond max_gap that restart the observer at the measured angle
 
 
 class EsoNode(Node):
     def __init__(self, **kwargs) -> None:
         super().__init__("eso", **kwargs)
-        self.p = declare_specs(self, ESO_PARAMS, read_only=READ_ONLY, apply=self._retune)
+        self.p = declare_specs(self, ESO_PARAMS + NODE_PARAMS, read_only=READ_ONLY, apply=self._retune)
         self.eso: ESO | None = None
         self.rejected = 0
+        self.gaps = 0  # samples that came more than one period after the last
+        self._beyond = 0  # consecutive samples beyond max_gap
+        self._h_ns = seconds_to_ns(self.p["h"])
+        self._origin_ns = 0  # stamp of the sample the observer started at
+        self._k = 0  # index of the last sample on that time base
         self._last: EsoEstimate | None = None
         self._last_ns = -1
         self._pub = self.create_publisher(EsoEstimate, "eso/estimate", CONTROL_QOS)
@@ -54,9 +72,26 @@ class EsoNode(Node):
         if s.ns < self._last_ns:
             self._reject(f"time went backwards: stamp {s.ns * 1e-9:.6f} s after {self._last_ns * 1e-9:.6f} s")
             return
+        # the sample's index on the time base of the first one: jitter in a realtime stamp (published late
+        # by less than h/2) does not count as a gap, while a period integrated unpublished does
+        k = round((s.ns - self._origin_ns) / self._h_ns)
+        periods = max(1, k - self._k)
+        if self.eso is not None and s.ns - self._last_ns > seconds_to_ns(self.p["max_gap"]):
+            self._beyond += 1
+            if self._beyond < GAP_RESYNC:
+                self._reject(f"stamp {s.ns * 1e-9:.6f} s is {(s.ns - self._last_ns) * 1e-9:.3f} s after the "
+                             f"last ({self._last_ns * 1e-9:.6f} s), beyond max_gap = {self.p['max_gap']:g} s")
+                return
+            self.get_logger().warning(f"{GAP_RESYNC} samples in a row beyond max_gap: time moved on, the "
+                                      f"observer restarts at the measured angle")
+            self.eso = None
+        self._beyond = 0
         if self.eso is None:
             self.eso = ESO(self.p["omega0"], self.p["b0"], self.p["h"], x1=s.q[0])
-        est = self.eso.update(s.q[0], s.tau)
+            self._origin_ns, self._k, k, periods = s.ns, -1, 0, 1
+        self._k = max(k, self._k + 1)
+        self.gaps += periods > 1
+        est = self.eso.update(s.q[0], s.tau, periods)
         self._last, self._last_ns = eso_estimate(s.ns, est, self.eso.omega0, self.eso.b0), s.ns
         self._pub.publish(self._last)
 

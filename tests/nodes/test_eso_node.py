@@ -70,7 +70,8 @@ def test_bad_joint_states_are_rejected_and_leave_the_estimate_unchanged(ros, eso
     send.publish(broken)  # rejected: no estimate, as the next one shows (one topic, in order)
     est = send(state(3, 2e-3, 0.2), 3)
     assert to_ns(est.header.stamp) == 3_000_000  # no estimate for the rejected state
-    assert (est.x1_hat, est.x2_hat, est.f_hat) == core.update(2e-3, 0.2)  # its values were not used
+    # its values were not used, but its period passed: the observer advances two periods from state 1
+    assert (est.x1_hat, est.x2_hat, est.f_hat) == core.update(2e-3, 0.2, periods=2)
     assert node.rejected == 1
     warning = ros.wait_for(lambda: [m.msg for m in rosout.snapshot() if m.name == "eso"], what="a warning")
     assert reason in warning[0] and "rejected joint_states" in warning[0]
@@ -99,3 +100,18 @@ def test_retuning_omega0_and_b0_is_bumpless_and_acts_at_the_next_sample(ros, eso
     assert not refused.successful and "omega0: must be > 0" in refused.reason
     assert not ros.set_param("eso", "h", 2e-3).successful  # fixed at start-up
     assert node.eso.omega0 == 100.0 and ros.get_param("eso", "omega0") == 100.0
+
+
+def test_a_gap_advances_the_observer_by_the_stamp_difference_and_a_far_future_stamp_is_refused(eso_graph):
+    node, send, estimates = eso_graph
+    core = ESO(DEFAULTS["omega0"], DEFAULTS["b0"], DEFAULTS["h"], x1=0.01)
+    send(state(0, 0.01, 0.0), 1)
+    core.update(0.01, 0.0)
+    est = send(state(3, 0.0102, 0.2), 2)  # samples 1 and 2 never came: three periods in one update
+    assert (est.x1_hat, est.x2_hat, est.f_hat) == core.update(0.0102, 0.2, periods=3)
+    assert node.gaps == 1
+    rejected = node.rejected
+    send.publish(state(10_000_000, 0.0103, 0.2))  # 2.8 hours ahead: one bad stamp
+    est = send(state(4, 0.0103, 0.2), 3)  # the next good sample is accepted, one period on
+    assert node.rejected == rejected + 1 and to_ns(est.header.stamp) == 4 * 1_000_000
+    assert (est.x1_hat, est.x2_hat, est.f_hat) == core.update(0.0103, 0.2)

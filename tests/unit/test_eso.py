@@ -178,3 +178,23 @@ def test_continuous_rhs_is_eq15_with_linear_gains():
     dz = continuous_eso_rhs([1.5, 0.2, -0.3], 1.0, 0.25, omega0, b0)
     e1 = 0.5
     np.testing.assert_allclose(dz, [0.2 - 30 * e1, -0.3 - 300 * e1 + 0.5, -1000 * e1])
+
+
+def test_a_gap_is_one_long_sample_and_stays_stable_where_the_one_period_gain_diverges():
+    from flexlink.control.eso import _discretize
+
+    omega0, b0, h = 250.0, 47.0, 1e-3
+    for n in (2, 10, 50):
+        phi, gamma, lc = _discretize(omega0, b0, n * h)
+        # error dynamics of the gap update: triple pole at exp(-omega0 n h)
+        a_gap = (np.eye(3) - np.outer(lc, [1.0, 0.0, 0.0])) @ phi
+        assert np.allclose(np.linalg.eigvals(a_gap), math.exp(-omega0 * n * h), atol=2e-3)
+        eso = ESO(omega0, b0, h)
+        z = eso.update(0.02, 0.1, periods=n)
+        zbar = phi @ np.zeros(3) + gamma * 0.1
+        assert z == pytest.approx(tuple(zbar + lc * (0.02 - zbar[0])), rel=1e-12, abs=1e-15)
+    phi1, _, lc1 = _discretize(omega0, b0, h)
+    one = (np.eye(3) - np.outer(lc1, [1.0, 0.0, 0.0])) @ np.linalg.matrix_power(phi1, 50)
+    assert max(abs(np.linalg.eigvals(one))) > 10  # predicting 50 periods, correcting with one period's gain
+    with pytest.raises(ControlError, match="periods must be an integer >= 1"):
+        ESO(omega0, b0, h).update(0.0, 0.0, periods=0)

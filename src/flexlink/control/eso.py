@@ -85,7 +85,7 @@ class ESO:
     hub angle [rad] (start at the measured angle to avoid a startup transient).
     """
 
-    __slots__ = ("_omega0", "_b0", "_h", "_phi", "_gamma", "_lc",
+    __slots__ = ("_omega0", "_b0", "_h", "_phi", "_gamma", "_lc", "_gaps",
                  "_p01", "_p02", "_p12", "_g0", "_g1", "_l0", "_l1", "_l2", "_x1", "_x2", "_x3")
 
     def __init__(self, omega0: float, b0: float, h: float, x1: float = 0.0) -> None:
@@ -97,14 +97,21 @@ class ESO:
         phi, gamma, lc = _discretize(omega0, b0, self._h)
         self._omega0, self._b0 = omega0, b0
         self._phi, self._gamma, self._lc = phi, gamma, lc
+        self._gaps: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}  # periods -> gap discretisation
         self._p01, self._p02, self._p12 = float(phi[0, 1]), float(phi[0, 2]), float(phi[1, 2])
         self._g0, self._g1 = float(gamma[0]), float(gamma[1])
         self._l0, self._l1, self._l2 = (float(v) for v in lc)
 
-    def update(self, y: float, u_prev: float) -> tuple[float, float, float]:
-        """Advance one sample with the new measurement ``y`` = q_r(t_k) [rad] and the torque ``u_prev``
-        [N m] applied over [t_k-1, t_k). Returns (x1_hat, x2_hat, f_hat). Non-finite inputs raise
-        ControlError and leave the state unchanged."""
+    def update(self, y: float, u_prev: float, periods: int = 1) -> tuple[float, float, float]:
+        """Advance to the new measurement ``y`` = q_r(t_k) [rad], ``periods`` sample periods after the
+        last one, with the torque ``u_prev`` [N m] held over them (the plant's zero-order hold). Returns
+        (x1_hat, x2_hat, f_hat). Non-finite inputs raise ControlError and leave the state unchanged.
+
+        After a gap (periods > 1: samples lost or not published) the gap is one long sample: Phi, Gamma
+        and the current-observer gain of ``periods * h``, whose error dynamics have their triple pole at
+        exp(-omega0 periods h) (:func:`_discretize`). Predicting over the gap and correcting with the
+        one-period gain would not be: (I - Lc C) Phi^n leaves the unit circle for gaps of a few tens of
+        periods (the bridge's observer met the same with its Kalman gain)."""
         try:
             ok = math.isfinite(y) and math.isfinite(u_prev)
         except TypeError:
@@ -112,6 +119,8 @@ class ESO:
         if not ok:
             raise ControlError(f"ESO.update: y and u_prev must be finite numbers, got y={y!r}, "
                                f"u_prev={u_prev!r}")
+        if periods != 1:
+            return self._update_gap(y, u_prev, periods)
         x2, x3 = self._x2, self._x3
         p1 = self._x1 + self._p01 * x2 + self._p02 * x3 + self._g0 * u_prev
         p2 = x2 + self._p12 * x3 + self._g1 * u_prev
@@ -120,6 +129,19 @@ class ESO:
         self._x2 = x2 = p2 + self._l1 * r
         self._x3 = x3 = x3 + self._l2 * r
         return x1, x2, x3
+
+    def _update_gap(self, y: float, u_prev: float, periods: int) -> tuple[float, float, float]:
+        if not (isinstance(periods, int) and periods >= 1):
+            raise ControlError(f"ESO.update: periods must be an integer >= 1, got {periods!r}")
+        if periods not in self._gaps:
+            if len(self._gaps) > 64:  # gaps of many lengths: keep the cache bounded
+                self._gaps.clear()
+            self._gaps[periods] = _discretize(self._omega0, self._b0, periods * self._h)
+        phi, gamma, lc = self._gaps[periods]
+        zbar = phi @ np.array([self._x1, self._x2, self._x3]) + gamma * u_prev
+        z = zbar + lc * (y - zbar[0])
+        self._x1, self._x2, self._x3 = (float(v) for v in z)
+        return self._x1, self._x2, self._x3
 
     def retune(self, omega0: float | None = None, b0: float | None = None) -> None:
         """Change omega0 and/or b0, keeping the state (bumpless). Invalid values raise ParameterError and
