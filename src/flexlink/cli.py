@@ -19,12 +19,13 @@ import numpy as np
 
 from flexlink.analysis.command import register as register_analyze
 from flexlink.control.laws import satisfies_a2
-from flexlink.control.presets import PAPER
+from flexlink.control.presets import PAPER, PRESETS
+from flexlink.control.stability import certify
 from flexlink.errors import FlexlinkError, InputError, ParameterError
 from flexlink.metrics import print_table
 from flexlink.model.arm import ArmModel, ArmParameters
 from flexlink.ros.launcher import LAYOUTS
-from flexlink.sim import LAWS, run
+from flexlink.sim import LAWS, RunConfig, run
 
 #: The paper's Table V (robust ADRC vs "traditional ADRC", f = f_hat, b = b_hat), for side-by-side display.
 PAPER_TABLE_V = {
@@ -141,6 +142,13 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         rows.update(PAPER_TABLE_V)
     print_table(rows)
     return 0
+
+
+def cmd_stability(args: argparse.Namespace) -> int:
+    config = RunConfig.from_values(args.law, args.preset, **parse_assignments(args.assignments))
+    certificate = certify(config, args.delay)
+    print(json.dumps(certificate.to_json()) if args.json else certificate.table())
+    return 0  # a report: the verdict is in the output, not in the exit code
 
 
 def cmd_run(args: argparse.Namespace) -> int:
@@ -437,6 +445,21 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
     p.set_defaults(func=cmd_simulate)
+
+    p = sub.add_parser("stability", help="closed-loop stability certificate of the linearised sampled loop")
+    p.add_argument("--law", choices=LAWS, default="robust_adrc")
+    p.add_argument("--preset", choices=tuple(PRESETS), default="default", help="parameter set (as simulate)")
+    p.add_argument(
+        "--delay", type=int, default=0, help="extra samples of computation delay (0: the batch loop's timing)"
+    )
+    p.add_argument(
+        "assignments",
+        nargs="*",
+        metavar="NAME=VALUE",
+        help="any arm, ESO or law parameter, and h, as for simulate, e.g. kf=20 zeta=0.03 phi=0.05",
+    )
+    p.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
+    p.set_defaults(func=cmd_stability)
     return parser
 
 

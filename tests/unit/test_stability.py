@@ -1,0 +1,229 @@
+"""`flexlink stability`: the linearised sampled loop against the code it linearises and the batch loop."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from flexlink.cli import main
+from flexlink.control import ESO, make_law
+from flexlink.control.stability import build_loop, certify, eso_map, linear_plant
+from flexlink.model.arm import TABLE_I, ArmModel
+from flexlink.model.plant import Plant, default_substeps
+from flexlink.sim import RunConfig, SimResult, run
+from flexlink.trajectory import RefSample
+
+H = 1e-3
+
+
+def test_eso_map_reproduces_eso_update_on_a_random_sequence():
+    rng = np.random.default_rng(1)
+    eso = ESO(250.0, 46.9, H, x1=0.3)
+    eso.reset(0.3, -1.2, 40.0)
+    ao, ly, bu = eso_map(eso)
+    z = np.array(eso.state)
+    for y, u in zip(rng.normal(0.0, 0.5, 300), rng.normal(0.0, 2.0, 300), strict=True):
+        z = ao @ z + ly * y + bu * u
+        got = np.array(eso.update(float(y), float(u)))
+        np.testing.assert_allclose(got, z, rtol=1e-12, atol=1e-12 * float(np.max(np.abs(z))))
+
+
+@pytest.mark.parametrize("zeta", [0.0, 0.03])
+def test_linear_plant_matches_the_arm_model_for_a_small_torque_pulse(zeta):
+    # a 1e-4 N m pulse for one period, then free motion: the quadratic terms of the model are ~1e-8 of it
+    model = ArmModel(TABLE_I.replace(zeta=zeta))
+    Ad, Bd = linear_plant(model, H)
+    substeps = default_substeps(model, H)
+    x_lin = Bd * 1e-4
+    x = model.step(np.zeros(2 * model.n), 1e-4, H, substeps)
+    for _ in range(5):
+        np.testing.assert_allclose(x, x_lin, rtol=0, atol=1e-6 * float(np.max(np.abs(x_lin))))
+        x, x_lin = model.step(x, 0.0, H, substeps), Ad @ x_lin
+
+
+def nonlinear_loop(config: RunConfig, x0: np.ndarray, steps: int, delay: int, r: float) -> np.ndarray:
+    """The batch loop of flexlink.sim at rest (reference 0), with the command applied ``delay`` samples late
+    and the plant's torque scaled by r; the ESO is fed the applied (unscaled) command. Returns the states."""
+    plant = Plant(config.arm, H, x0=x0)
+    model, n = plant.model, plant.model.n
+    extra = (
+        {"hub_dynamics": model.hub_dynamics}
+        if config.law == "computed_torque"
+        else {"coupling": model.coupling}
+    )
+    law = make_law(config.law, **config.law_params, **extra)
+    eso = ESO(config.eso["omega0"], config.eso["b0"], H)
+    pending, applied = [0.0] * delay, 0.0
+    states = []
+    for _ in range(steps):
+        x = plant.x.copy()
+        states.append(x)
+        est = eso.update(float(x[0]), applied)
+        pending.append(law.compute(RefSample(0.0, 0.0, 0.0), est, x[:n], x[n:]).tau)
+        applied = pending.pop(0)
+        plant.advance(r * applied)
+    return np.array(states)
+
+
+@pytest.mark.parametrize(
+    ("law", "params", "delay", "r"),
+    [
+        ("ladrc", {"kf": 20.0}, 0, 1.0),
+        ("ladrc", {"kf": 20.0}, 2, 1.3),
+        ("robust_adrc", {"phi": 0.05, "kf": 20.0, "zeta": 0.03}, 1, 0.8),  # beta = 1.17: |u_hat| terms
+        ("computed_torque", {"zeta": 0.03}, 0, 1.0),
+    ],
+)
+def test_loop_matrix_reproduces_the_batch_loop_from_a_small_deflection(law, params, delay, r):
+    config = RunConfig.from_values(law, **params)
+    loop = build_loop(config)
+    A = loop.matrix(delay, r)
+    x0 = np.zeros(2 * loop.n)
+    # 10 nm of mode 1: |s| stays far inside phi, and the second-order terms such as robust ADRC's
+    # (beta - 1)|u_hat| s/phi stay ~1e-7 of the signal (at 1 um they reach 5e-5)
+    x0[1] = 1e-8
+    states = nonlinear_loop(config, x0, 800, delay, r)
+    S = np.zeros(A.shape[0])
+    S[: 2 * loop.n] = x0
+    linear = []
+    for _ in range(800):
+        linear.append(S[: 2 * loop.n])
+        S = A @ S
+    scale = np.max(np.abs(states), axis=0)
+    np.testing.assert_allclose(np.array(linear) / scale, states / scale, rtol=0, atol=1e-5)
+
+
+def mode_energy(r: SimResult, mode: int) -> np.ndarray:
+    """Energy of one mode, 1/2 M_ii dq_i^2 + 1/2 K_ii q_i^2 (the modes are orthogonal in M_ff and K_ff)."""
+    m = ArmModel(r.config.arm)
+    i = mode - 1
+    return 0.5 * m.M_ff[i, i] * r.dq[:, mode] ** 2 + 0.5 * m.K_ff[i, i] * r.q[:, mode] ** 2
+
+
+def envelope_rate(r: SimResult, mode: int, a: float, b: float) -> float:
+    """Growth rate [1/s] of the mode's amplitude between the 2 s windows starting at a and b (energy / 2)."""
+    E = mode_energy(r, mode)
+    peak = [float(np.max(E[(r.t >= t) & (r.t < t + 2.0)])) for t in (a, b)]
+    return math.log(peak[1] / peak[0]) / (2.0 * (b - a))
+
+
+# law, parameters, expected verdict, simulated seconds and the two windows where the dominant pole rules
+# the response (for the growing boundary-layer cases: before |s| leaves the layer phi)
+GRID = [
+    ("ladrc", {"kf": 0.0}, False, 12.0, (6.0, 10.0)),
+    ("ladrc", {"kf": 20.0}, True, 12.0, (6.0, 10.0)),
+    ("ladrc", {"kf": 0.0, "zeta": 0.03}, True, 12.0, (6.0, 10.0)),
+    ("ladrc", {"kf": 100.0}, False, 30.0, (20.0, 28.0)),  # mode 1 decays, mode 2 is destabilised
+    ("robust_adrc", {"phi": 0.05, "kf": 0.0}, False, 12.0, (3.0, 7.0)),
+    ("robust_adrc", {"phi": 0.05, "kf": 20.0}, False, 12.0, (6.0, 10.0)),  # Ks/phi = 20 1/s: too soft
+    ("robust_adrc", {"phi": 0.01, "kf": 20.0}, True, 12.0, (6.0, 10.0)),
+    ("robust_adrc", {"phi": 0.05, "kf": 20.0, "zeta": 0.03}, False, 12.0, (6.0, 10.0)),
+    ("computed_torque", {}, True, 12.0, (6.0, 10.0)),
+    ("computed_torque", {"zeta": 0.03}, True, 12.0, (6.0, 10.0)),
+]
+
+
+@pytest.mark.parametrize(("law", "params", "stable", "duration", "windows"), GRID)
+def test_verdict_and_growth_rate_agree_with_the_batch_simulation(law, params, stable, duration, windows):
+    # a 10 mrad prefiltered step: the loop stays in the small-signal range the certificate covers
+    cert = certify(RunConfig.from_values(law, **params))
+    assert cert.stable is stable
+    worst = cert.poles[0]
+    assert worst.dominant.startswith("mode")
+    r = run(law, duration=duration, profile="step", q1=0.01, **params)
+    measured = envelope_rate(r, int(worst.dominant.removeprefix("mode")), *windows)
+    predicted = math.log(worst.magnitude) / cert.h
+    assert (measured < 0.0) is stable
+    assert measured == pytest.approx(predicted, rel=0.1, abs=0.005)
+
+
+def test_without_modal_damping_the_first_mode_is_left_near_its_clamped_frequency_and_pumped():
+    omega_1 = ArmModel(TABLE_I).omega_clamped[0]
+    hub_only = certify(RunConfig.from_values("ladrc", kf=0.0)).poles[0]
+    assert hub_only.dominant == "mode1" and hub_only.magnitude > 1.0
+    assert hub_only.frequency == pytest.approx(omega_1, rel=0.02)  # the hub acts as a clamp
+    damped = [p for p in certify(RunConfig.from_values("ladrc", kf=20.0)).poles if p.dominant == "mode1"]
+    assert max(p.magnitude for p in damped) < 1.0
+
+
+@pytest.mark.parametrize(("kf", "stable"), [(20.0, True), (0.0, False)])
+def test_relay_verdict_agrees_with_the_default_move(kf, stable):
+    cert = certify(RunConfig.from_values("robust_adrc", phi=0.0, kf=kf))
+    assert cert.relay is not None and cert.stable is stable
+    r = run("robust_adrc", duration=30.0, phi=0.0, kf=kf)
+    E = mode_energy(r, 1)
+    late, early = (float(np.max(E[(r.t >= t) & (r.t < t + 5.0)])) for t in (25.0, 10.0))
+    assert (late < 0.5 * early) if stable else (late > 2.0 * early)
+
+
+def test_relay_chatter_is_the_predicted_period_two_limit_cycle():
+    relay = certify(RunConfig.from_values("robust_adrc", phi=0.0, kf=20.0)).relay
+    assert relay is not None and relay.chatter_frequency == pytest.approx(math.pi / H)
+    s = run("robust_adrc", duration=10.0, phi=0.0, kf=20.0).s[-1000:]
+    assert np.mean(np.sign(s[1:]) != np.sign(s[:-1])) > 0.95  # alternating, with rare slips
+    assert float(np.median(np.abs(np.diff(s)))) / 2.0 == pytest.approx(relay.chatter_amplitude, rel=0.2)
+
+
+def test_a_law_without_position_feedback_is_marginal_with_an_integrator():
+    cert = certify(RunConfig.from_values("robust_adrc", phi=0.05, Ks=0.0))  # s has no reaching term
+    assert not cert.stable and cert.verdict.startswith("marginal")
+    assert cert.poles[0].note.startswith("integrator") and cert.poles[0].z == pytest.approx(1.0, abs=1e-9)
+    assert cert.delay_margin is None and cert.b_ratio_range is None
+
+
+def test_delay_margin_and_b_range_bound_the_stable_set():
+    config = RunConfig.from_values("ladrc", kf=20.0)
+    cert = certify(config)
+    assert cert.delay_margin is not None and 0 < cert.delay_margin < 50
+    assert certify(config, cert.delay_margin).stable and not certify(config, cert.delay_margin + 1).stable
+    assert cert.b_ratio_range is not None
+    low, high = cert.b_ratio_range
+    assert low < cert.b_model / cert.b_hat < high
+    loop = build_loop(config)
+    nominal = cert.b_model / cert.b_hat
+    for ratio, ok in ((low * 1.01, True), (low * 0.99, False), (high * 0.99, True), (high * 1.01, False)):
+        rho = float(np.max(np.abs(np.linalg.eigvals(loop.matrix(0, ratio / nominal)))))
+        assert (rho < 1.0) is ok
+
+
+def run_cli(capsys, *argv: str) -> tuple[int, str, str]:
+    code = main(list(argv))
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_cli_json_reports_an_unstable_loop_with_exit_0(capsys):
+    code, out, _ = run_cli(capsys, "stability", "--law", "ladrc", "kf=0", "--json")
+    assert code == 0
+    data = json.loads(out)
+    assert data["stable"] is False and data["law"] == "ladrc" and data["preset"] == "default"
+    assert data["parameters"]["law"]["kf"] == 0.0 and data["delay_margin_samples"] is None
+    assert data["spectral_radius"] > 1.0 and data["b_ratio_range"] is None
+    pole = data["poles"][0]
+    assert set(pole) >= {"z_real", "z_imag", "magnitude", "frequency_rad_s", "damping"}
+    assert pole["magnitude"] == pytest.approx(math.hypot(pole["z_real"], pole["z_imag"]))
+
+
+def test_cli_table_has_the_poles_margins_and_verdict(capsys):
+    code, out, _ = run_cli(capsys, "stability", "--law", "ladrc", "kf=20", "--delay", "1")
+    assert code == 0
+    for text in (
+        "delay 1 sample",
+        "mode1",
+        "spectral radius:",
+        "delay margin:",
+        "b/b_hat range:",
+        "verdict: stable",
+    ):
+        assert text in out
+
+
+@pytest.mark.parametrize(
+    ("argv", "name"), [(["kf=-1"], "kf"), (["--delay", "-1"], "delay"), (["mass=1"], "mass")]
+)
+def test_cli_refuses_bad_input_with_exit_2_naming_it(capsys, argv, name):
+    code, out, err = run_cli(capsys, "stability", *argv)
+    assert code == 2 and out == "" and name in err
