@@ -208,8 +208,12 @@ class Ros:
         self.wait_for(node.done.done, what="the end of the lockstep run")
         assert node.done.result() == 0
         samples = node.stats["samples"]
+        # the topics the loop waits on: computed torque does not use the estimate, so under load the eso can
+        # fall behind the plant and drop states from its depth-10 input (it acts on the newest, by design)
+        awaited = [t for t in topics if t != "/clock"
+                   and not (t == "eso/estimate" and (controller or {}).get("law") == "computed_torque")]
         try:
-            self.wait_for(lambda: all(len(recs[t]) >= samples for t in topics if t != "/clock"),
+            self.wait_for(lambda: all(len(recs[t]) >= samples for t in awaited),
                           what=f"{samples} samples on every topic")
         except AssertionError as err:
             counts = {t: len(recs[t]) for t in topics}
