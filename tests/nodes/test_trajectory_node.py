@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import pytest
 from sensor_msgs.msg import JointState
 
 from flexlink.ros.convert import joint_state, to_ns
@@ -42,3 +43,19 @@ def test_a_changed_target_acts_at_the_next_sample(ros):
     assert sample(1).position == make_trajectory(profile="step", omega_p=100.0, q1=-0.5).sample(0.01).position
     refused = ros.set_param("trajectory", "T", 0.0)
     assert not refused.successful and "T: must be > 0" in refused.reason
+
+
+def test_the_stamp_is_read_from_the_serialized_message_and_garbage_is_refused():
+    from rclpy.serialization import serialize_message
+
+    from flexlink.ros.convert import MessageError, joint_state, raw_stamp_ns
+
+    for ns in (0, 1_000_000, 1_797_368_017_209_045_256):
+        data = serialize_message(joint_state(ns, ["hub", "mode1", "mode2"], [0.1, 0, 0], [0, 0, 0], 0.0))
+        assert raw_stamp_ns(data) == ns
+    big_endian = b"\x00\x00\x00\x00" + (3).to_bytes(4, "big") + (5).to_bytes(4, "big")
+    assert raw_stamp_ns(big_endian) == 3_000_000_005
+    for bad in (b"", b"\x00\x01\x00\x00\x01", b"\x00\x07" + bytes(10),
+                b"\x00\x01\x00\x00" + (1).to_bytes(4, "little") + (2_000_000_000).to_bytes(4, "little")):
+        with pytest.raises(MessageError):
+            raw_stamp_ns(bad)

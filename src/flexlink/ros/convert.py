@@ -12,6 +12,7 @@ core (correctly rounded; this differs from the batch loop's ``k * h`` by at most
 from __future__ import annotations
 
 import math
+import struct
 from collections.abc import Sequence
 from typing import NamedTuple
 
@@ -50,6 +51,21 @@ def seconds_to_ns(t: float) -> int:
 
 def to_ns(stamp: Time) -> int:
     return stamp.sec * _NS + stamp.nanosec
+
+
+_STAMP_LE, _STAMP_BE = struct.Struct("<iI"), struct.Struct(">iI")
+
+
+def raw_stamp_ns(data: bytes) -> int:
+    """The header stamp [ns] of a serialized (CDR) message that starts with a std_msgs/Header (JointState,
+    the flexlink messages), read without deserializing it: 4 bytes of encapsulation (byte 1 gives the
+    byte order), then the stamp's int32 sec and uint32 nanosec. MessageError if too short or negative."""
+    if len(data) < 12 or data[1] not in (0, 1):
+        raise MessageError(f"not a CDR message with a header ({len(data)} bytes)")
+    sec, nanosec = (_STAMP_LE if data[1] == 1 else _STAMP_BE).unpack_from(data, 4)
+    if sec < 0 or nanosec >= _NS:
+        raise MessageError(f"invalid stamp sec={sec}, nanosec={nanosec}")
+    return sec * _NS + nanosec
 
 
 def ns_to_seconds(ns: int) -> float:
