@@ -424,43 +424,37 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_model)
 
     p = sub.add_parser("simulate", help="batch closed loop without ROS")
-    p.add_argument("--law", choices=LAWS, default="robust_adrc")
-    p.add_argument(
-        "--preset",
-        choices=("default", "paper"),
-        default="default",
-        help="parameter set: 'default' (designed for the modelled arm) or 'paper' (Section 4)",
-    )
+    _loop_arguments(p, "any arm, ESO, law, trajectory or run parameter, e.g. Ks=0.02 Mc=0.5 noise_std=1e-4")
     p.add_argument("--duration", type=float, help="simulated time [s] (default 10)")
     p.add_argument(
         "--compare",
         action="store_true",
         help="run the three laws and robust ADRC with the paper's set, next to the paper's Table V",
     )
-    p.add_argument(
-        "assignments",
-        nargs="*",
-        metavar="NAME=VALUE",
-        help="any arm, ESO, law, trajectory or run parameter, e.g. Ks=0.02 Mc=0.5 disturbance_std=0.01",
-    )
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
     p.set_defaults(func=cmd_simulate)
 
     p = sub.add_parser("stability", help="closed-loop stability certificate of the linearised sampled loop")
-    p.add_argument("--law", choices=LAWS, default="robust_adrc")
-    p.add_argument("--preset", choices=tuple(PRESETS), default="default", help="parameter set (as simulate)")
+    _loop_arguments(p, "any arm, ESO or law parameter, and h, as for simulate, e.g. kf=20 zeta=0.03 phi=0.05")
     p.add_argument(
         "--delay", type=int, default=0, help="extra samples of computation delay (0: the batch loop's timing)"
-    )
-    p.add_argument(
-        "assignments",
-        nargs="*",
-        metavar="NAME=VALUE",
-        help="any arm, ESO or law parameter, and h, as for simulate, e.g. kf=20 zeta=0.03 phi=0.05",
     )
     p.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     p.set_defaults(func=cmd_stability)
     return parser
+
+
+def _loop_arguments(p: argparse.ArgumentParser, assignments: str) -> None:
+    """--law, --preset and NAME=VALUE: the closed loop as flexlink.sim.RunConfig.from_values takes it."""
+    p.add_argument("--law", choices=LAWS, default="robust_adrc")
+    p.add_argument(
+        "--preset",
+        choices=tuple(PRESETS),
+        default="default",
+        help="parameter set: 'default' (designed for the modelled arm), 'paper' (Section 4) or "
+        "'paper_experiment' (Section 5)",
+    )
+    p.add_argument("assignments", nargs="*", metavar="NAME=VALUE", help=assignments)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
