@@ -282,6 +282,30 @@ def bench_virtual_rig() -> None:
              held_to_the_end=held, watchdog_expired=zero.watchdog_expired)
 
 
+def bench_long_runs() -> None:
+    """Issue 9's goals in batch simulation: 60 s default moves on the undamped model (zeta = 0) for each
+    payload and a payload change, and the default move on a 4096-count encoder (tracking and torque noise,
+    the RMS of the torque's sample-to-sample change, next to the noise-free run's)."""
+    import numpy as np
+
+    from flexlink.sim import run
+
+    cases = {"Mc=0": dict(Mc=0.0), "Mc=0.3": dict(Mc=0.3), "Mc=1.0": dict(Mc=1.0),
+             "payload 0.3->1.0 at 30 s": dict(payload_time=30.0, payload_Mc=1.0)}
+    for law in ("robust_adrc", "ladrc", "computed_torque"):
+        for case, values in cases.items():
+            r = run(law, duration=60.0, **values)
+            m, t, q1 = r.metrics(), r.t, np.abs(r.q[:, 1])
+            early, late = float(q1[(t > 10) & (t < 15)].max()), float(q1[t > 55].max())
+            emit("long_run_q_r_SSE", m["q_r"]["SSE"], "rad", law=law, case=case, goal="<= 1e-4",
+                 q_f1_SSE=m["q_f1"]["SSE"], q_f1_goal="<= 5e-5", q_r_MAE=m["q_r"]["MAE"],
+                 peak_q_f1_10_15=early, peak_q_f1_55_60=late, decaying=late < early)
+        ideal, quantised = run(law), run(law, encoder_counts=4096)
+        emit("encoder_q_r_RMSE", quantised.metrics()["q_r"]["RMSE"], "rad", law=law, goal="<= 1e-3",
+             counts=4096, torque_change_rms=float(np.sqrt(np.mean(np.diff(quantised.tau) ** 2))),
+             torque_change_rms_noise_free=float(np.sqrt(np.mean(np.diff(ideal.tau) ** 2))))
+
+
 def bench_analysis_10min() -> None:
     from bench_analysis import bench_analysis
 
@@ -294,6 +318,7 @@ BENCHMARKS = {
     "lockstep": bench_lockstep,
     "realtime": bench_realtime,
     "virtual_rig": bench_virtual_rig,
+    "long_runs": bench_long_runs,
     "analysis": bench_analysis_10min,
 }
 
