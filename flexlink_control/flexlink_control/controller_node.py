@@ -103,6 +103,15 @@ def _check(values: dict) -> None:
     _arm(values)
 
 
+def _needed_inputs(law: Law) -> tuple[str, ...]:
+    """The inputs ``law`` computes from (decided when the law is built, not per sample)."""
+    if law.name == "computed_torque":
+        return ("joint_states", "reference")
+    if law.params.get("kf", 0.0) > 0.0:  # modal damping: the state's q_f, dq_f too
+        return ("estimate", "reference", "joint_states")
+    return ("estimate", "reference")
+
+
 class ControllerNode(Node):
     def __init__(self, **kwargs) -> None:
         super().__init__("controller", **kwargs)
@@ -112,6 +121,7 @@ class ControllerNode(Node):
         self.model = ArmModel(self._basis)
         self.model.hub_dynamics([0.0] * self.model.n, [0.0] * self.model.n)  # compile before time starts
         self.law: Law = self._make_law(dict(self.p), self.model)
+        self._names = _needed_inputs(self.law)
         self.stale_count = 0
         self._inputs: dict[str, tuple | None] = {"estimate": None, "reference": None, "joint_states": None}
         self._done_ns = -1  # newest stamp a command was published for
@@ -137,7 +147,7 @@ class ControllerNode(Node):
             self.get_logger().info(f"law switched from {self.law.name} to {law.name}, handed over in "
                                    f"{merged['switch_samples']} samples")
             law = BumplessSwitch(self.law, law, merged["switch_samples"])
-        self.model, self.law = model, law
+        self.model, self.law, self._names = model, law, _needed_inputs(law)
 
     # --- inputs ---------------------------------------------------------------------------------------
     def _on_estimate(self, msg: EsoEstimate) -> None:
@@ -158,13 +168,7 @@ class ControllerNode(Node):
         self._step(name == "joint_states")
 
     def _needed(self) -> list[tuple[str, tuple | None]]:
-        if self.law.name == "computed_torque":
-            names: tuple[str, ...] = ("joint_states", "reference")
-        elif self.law.params.get("kf", 0.0) > 0.0:  # modal damping: the state's q_f, dq_f too
-            names = ("estimate", "reference", "joint_states")
-        else:
-            names = ("estimate", "reference")
-        return [(n, self._inputs[n]) for n in names]
+        return [(n, self._inputs[n]) for n in self._names]
 
     # --- output ---------------------------------------------------------------------------------------
     def _step(self, check_stale: bool) -> None:

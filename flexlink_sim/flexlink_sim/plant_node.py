@@ -21,7 +21,8 @@ deadlock the run. Then, per period k:
   latency is measured; periods integrated while the loop was late (the simulation time k h is kept on the
   wall clock) are overruns, without a published sample. The loop thread takes ``thread_priority``,
   ``cpu_affinity`` and ``lock_memory`` (flexlink.rt); commands and parameter changes arrive on the
-  executor thread, and a lock keeps them from interleaving with a period's integration.
+  executor thread: a lock keeps a payload change (and the bookkeeping of published samples) from
+  interleaving with a period's integration; a command is a single assignment of the held torque.
 
 The plant's own clock: its stamps come from the simulation (lockstep) or the system clock (realtime)
 and its timers use the steady clock, so ``use_sim_time`` only changes the stamps of its log messages.

@@ -77,6 +77,9 @@ class RealtimeSettings:
                 *(["--lock-memory"] if self.lock_memory else [])]
 
 
+NORMAL = RealtimeSettings()  # no priority, any CPU, memory not locked: applying it changes nothing
+
+
 def apply_realtime(settings: RealtimeSettings) -> list[str]:
     """Apply ``settings`` to the calling thread and process; returns what could not be applied and why."""
     problems = []
@@ -109,20 +112,18 @@ class PeriodicLoop:
     the previous tick ran late are skipped, not queued). ``tick`` returning False ends the loop."""
 
     def __init__(self, period: float, tick: Callable[[int, int], bool], settings: RealtimeSettings,
-                 name: str = "loop", on_problems: Callable[[Sequence[str]], None] | None = None,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+                 name: str = "loop", on_problems: Callable[[Sequence[str]], None] | None = None) -> None:
         self.period = period
         self._tick = tick
         self._settings = settings
         self._on_problems = on_problems
-        self._clock = clock
         self._stop = threading.Event()
         self.start_time = 0.0
         self.overruns = 0  # deadlines skipped because a tick was late
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
 
     def start(self) -> None:
-        self.start_time = self._clock()
+        self.start_time = time.monotonic()
         self._thread.start()
 
     def stop(self, timeout: float = 5.0) -> None:
@@ -136,10 +137,10 @@ class PeriodicLoop:
             self._on_problems(problems)
         k = 0  # the last deadline ticked
         while not self._stop.is_set():
-            delay = self.start_time + (k + 1) * self.period - self._clock()
+            delay = self.start_time + (k + 1) * self.period - time.monotonic()
             if delay > 0:
                 time.sleep(delay)  # clock_nanosleep: no timer slack under SCHED_FIFO
-            due = int((self._clock() - self.start_time) / self.period)
+            due = int((time.monotonic() - self.start_time) / self.period)
             periods = max(1, due - k)
             self.overruns += periods - 1
             k += periods

@@ -32,7 +32,7 @@ from numpy.typing import NDArray
 from flexlink.control.eso import ESO
 from flexlink.control.laws import b_hat
 from flexlink.errors import ParameterError
-from flexlink.model.arm import ArmModel
+from flexlink.model.arm import ArmModel, zoh
 
 if TYPE_CHECKING:
     from flexlink.sim import RunConfig
@@ -55,25 +55,10 @@ _G_PER_DECADE = 10  # gain bands narrower than a factor 10^0.1 = 1.26 can be mis
 
 
 def linear_plant(model: ArmModel, h: float) -> tuple[Array, Array]:
-    """(Ad, Bd): exact ZOH over h [s] of the arm linearised at rest, for the state x = [q, dq].
-
-    At q_f = dq = 0 the model of :mod:`flexlink.model.arm` is M ddq + D dq + K q = [tau, 0, ..]^T with
-    M = mass_matrix(0), K = diag(0, K_ff), D = diag(0, D_ff): J(q_f) - I_t, the Coriolis and the
-    centrifugal terms are quadratic and drop out. Van Loan: one expm of [[A, B], [0, 0]] h.
-    """
-    n = model.n
-    M_inv = np.linalg.inv(model.mass_matrix(np.zeros(n)))
-    K = np.zeros((n, n))
-    K[1:, 1:] = model.K_ff
-    D = np.zeros((n, n))
-    D[1:, 1:] = model.D_ff
-    aug = np.zeros((2 * n + 1, 2 * n + 1))
-    aug[:n, n : 2 * n] = np.eye(n)
-    aug[n : 2 * n, :n] = -M_inv @ K
-    aug[n : 2 * n, n : 2 * n] = -M_inv @ D
-    aug[n : 2 * n, 2 * n] = M_inv[:, 0]
-    e = scipy.linalg.expm(aug * h)
-    return e[: 2 * n, : 2 * n], e[: 2 * n, 2 * n]
+    """(Ad, Bd): exact ZOH over h [s] of the arm linearised at rest (:meth:`ArmModel.linear_at_rest`), for
+    the state x = [q, dq] and the hub torque."""
+    A, G = model.linear_at_rest()
+    return zoh(A, G[:, 0], h)
 
 
 def eso_map(eso: ESO) -> tuple[Array, Array, Array]:

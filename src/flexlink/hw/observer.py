@@ -27,7 +27,7 @@ from scipy.linalg import expm, solve_discrete_are
 
 from flexlink.errors import ControlError, ModelError, ParameterError
 from flexlink.hw.rig import Conversions, gauge_row
-from flexlink.model.arm import ArmModel
+from flexlink.model.arm import ArmModel, zoh
 from flexlink.params import ParamSpec
 
 OBSERVER_PARAMS: tuple[ParamSpec, ...] = (
@@ -52,20 +52,6 @@ OBSERVER_PARAMS: tuple[ParamSpec, ...] = (
 )
 
 
-def _continuous(model: ArmModel, conv: Conversions, Beq: float) -> tuple[NDArray, NDArray]:
-    n = model.n
-    M0 = model.mass_matrix(np.zeros(n))
-    K = np.zeros((n, n))
-    K[1:, 1:] = model.K_ff
-    D = np.zeros((n, n))
-    D[1:, 1:] = model.D_ff
-    D[0, 0] = conv.C2 + Beq
-    Minv = np.linalg.inv(M0)
-    A = np.block([[np.zeros((n, n)), np.eye(n)], [-Minv @ K, -Minv @ D]])
-    G = np.vstack([np.zeros((n, n)), Minv])  # generalised forces -> state rates
-    return A, G
-
-
 class ModalObserver:
     """``update(theta, d_g, volts)``: the estimate [q, dq] at this sample, ``volts`` the motor voltage
     held over the period that ended at it."""
@@ -83,13 +69,8 @@ class ModalObserver:
         if not (math.isfinite(h) and h > 0):
             raise ParameterError(f"h: must be a positive number of seconds, got {h!r}")
         n = model.n
-        A, G = _continuous(model, conv, Beq)
-        B = G[:, 0] * conv.C1
-        # ZOH: expm([[A, B], [0, 0]] h) = [[Ad, Bd], [0, 1]]
-        aug = np.zeros((2 * n + 1, 2 * n + 1))
-        aug[: 2 * n, : 2 * n], aug[: 2 * n, -1] = A, B
-        E = expm(aug * h)
-        self.Ad, self.Bd = E[: 2 * n, : 2 * n], E[: 2 * n, -1]
+        A, G = model.linear_at_rest(hub_damping=conv.C2 + Beq)  # the motor's back-EMF acts as damping
+        self.Ad, self.Bd = zoh(A, G[:, 0] * conv.C1, h)
         # Van Loan: expm([[-A, Qc], [0, A^T]] h) gives Qd = F22^T F12
         W = np.diag([torque_std**2] + [modal_std**2] * (n - 1))
         W_force = W.copy()

@@ -35,6 +35,7 @@ from functools import partial
 
 import numba
 import numpy as np
+import scipy.linalg
 from numpy.typing import NDArray
 
 from flexlink.errors import ModelError
@@ -205,6 +206,22 @@ class ArmModel:
             raise ModelError(f"state became non-finite integrating from x = {x} with tau = {tau}")
         return out
 
+    def linear_at_rest(self, hub_damping: float = 0.0) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """(A, G): dx/dt = A x + G f, the arm linearised at rest for x = [q, dq] and generalised forces f.
+
+        At q_f = dq = 0 the model is M0 ddq + D dq + K q = f with M0 = mass_matrix(0), K = diag(0, K_ff),
+        D = diag(hub_damping, D_ff): J(q_f) - I_t, the Coriolis and the centrifugal terms are quadratic and
+        drop out. ``hub_damping`` [N m s/rad] is viscous friction at the hub (the SRV02's, on the rig)."""
+        n = self.n
+        M_inv = np.linalg.inv(self.mass_matrix(np.zeros(n)))
+        K = np.zeros((n, n))
+        K[1:, 1:] = self.K_ff
+        D = np.zeros((n, n))
+        D[1:, 1:] = self.D_ff
+        D[0, 0] = hub_damping
+        A = np.block([[np.zeros((n, n)), np.eye(n)], [-M_inv @ K, -M_inv @ D]])
+        return A, np.vstack([np.zeros((n, n)), M_inv])
+
     @property
     def coupling(self) -> tuple[float, ...]:
         """m_hat = M_rf / I_t [rad per unit of q_f]: the hub angle that carries the link's modal momentum
@@ -315,3 +332,16 @@ def _hub_dynamics(q, dq, I_t, C_rr, M_ff_inv, w, c, K_ff, D_ff):  # pragma: no c
         np.concatenate((q, dq)), 0.0, C_rr, K_ff, D_ff, w, c, I_t, np.empty(C_rr.shape[0])
     )
     return M_r_star, -reduced
+
+
+def zoh(A: NDArray[np.float64], B: NDArray[np.float64], h: float
+        ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """(Ad, Bd) of dx/dt = A x + B u with u held over h [s] (zero-order hold), exactly: Van Loan, one
+    expm of [[A, B], [0, 0]] h = [[Ad, Bd], [0, I]]. ``B`` is a vector (one input) or a matrix."""
+    B2 = B.reshape(len(A), -1)
+    m = B2.shape[1]
+    aug = np.zeros((len(A) + m, len(A) + m))
+    aug[: len(A), : len(A)], aug[: len(A), len(A) :] = A, B2
+    E = scipy.linalg.expm(aug * h)
+    Bd = E[: len(A), len(A) :]
+    return E[: len(A), : len(A)], Bd.reshape(B.shape)

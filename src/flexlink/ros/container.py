@@ -15,6 +15,7 @@ with the nodes, keep normal scheduling); a graph file gives them under ``contain
 
 from __future__ import annotations
 
+import argparse
 import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -74,32 +75,25 @@ def _construct(name: str, cls: Callable[..., Node]) -> Node:
         raise ParameterError(f"node {name!r} refused its parameters: {err}") from err
 
 
-def _options(args: list[str]) -> tuple[RealtimeSettings | None, list[str]]:
-    """--thread-priority=N, --cpu-affinity=CPUS, --lock-memory (the executor thread's settings) and the
-    remaining (component) arguments."""
-    values: dict = {}
-    rest = []
-    for arg in args:
-        key, _, value = arg.partition("=")
-        if key == "--thread-priority":
-            values["thread_priority"] = int(value) if value.lstrip("-").isdigit() else value
-        elif key == "--cpu-affinity":
-            values["cpu_affinity"] = value
-        elif key == "--lock-memory":
-            values["lock_memory"] = True
-        else:
-            rest.append(arg)
-    return (RealtimeSettings.of(validate(RT_PARAMS, values)) if values else None), rest
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m flexlink.ros.container",
+                                description="several flexlink nodes in one process (ROS 2 composition)")
+    p.add_argument("--thread-priority", type=int, default=0, help="SCHED_FIFO priority, executor thread")
+    p.add_argument("--cpu-affinity", default="", help="CPUs of the executor thread, e.g. '1' or '0,2-3'")
+    p.add_argument("--lock-memory", action="store_true", help="mlockall for the process")
+    p.add_argument("components", nargs="+", metavar="PACKAGE/EXECUTABLE:NAME")
+    return p
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv if argv is None else argv)
     ros_at = argv.index("--ros-args") if "--ros-args" in argv else len(argv)
+    args = _parser().parse_args(argv[1:ros_at])  # exits 2 with the usage on a bad option
     try:
-        settings, names = _options(argv[1:ros_at])
-        components = [Component.parse(a) for a in names]
-        if not components:
-            raise ComponentError("no components given (PACKAGE/EXECUTABLE:NAME ...)")
+        settings = RealtimeSettings.of(validate(RT_PARAMS, {"thread_priority": args.thread_priority,
+                                                            "cpu_affinity": args.cpu_affinity,
+                                                            "lock_memory": args.lock_memory}))
+        components = [Component.parse(a) for a in args.components]
         factories = [partial(_construct, c.name, component_class(c.package, c.executable))
                      for c in components]
     except (ComponentError, ParameterError) as err:

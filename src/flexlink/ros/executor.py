@@ -301,7 +301,7 @@ class LeanExecutor(Executor):
             result = callback(*args)
         except Exception as exc:
             raise CallbackError(node.get_name() if node else "executor", entity, exc) from exc
-        if inspect.iscoroutine(result):
+        if result is not None and inspect.iscoroutine(result):  # most callbacks return None: no check
             async def run(coro=result):
                 return await coro
             task = Task(run, executor=self)

@@ -303,13 +303,14 @@ class Launch:
         return {name: tuple(specs) for name, specs in out.items()}
 
     def start(self) -> None:
-        from flexlink.ros.container import component_class
+        from flexlink.ros.container import Component, component_class
 
         params = Path(self._tmp.name) / "params.yaml"
         params.write_text(yaml.safe_dump(self.parameters, sort_keys=True))
         ros_args = ["--params-file", str(params), *self.extra_ros_args]
+        groups = self.groups()
         argvs = {}
-        for name, specs in self.groups().items():  # resolve all first: a typo fails before anything starts
+        for name, specs in groups.items():  # resolve all first: a typo fails before anything starts
             if len(specs) == 1 and specs[0].name == name:
                 n = specs[0]
                 argvs[name] = [str(resolve_executable(n.package, n.executable)), *n.args,
@@ -318,12 +319,12 @@ class Launch:
                 for n in specs:
                     resolve_executable(n.package, n.executable)
                     component_class(n.package, n.executable)
-                members = [f"{n.package}/{n.executable}:{n.name}" for n in specs]
+                members = [str(Component(n.package, n.executable, n.name)) for n in specs]
                 rt = self.graph.containers.get(name)
-                options = rt.as_args() if rt is not None and self.layout == "graph" else []
+                options = rt.as_args() if rt is not None else []
                 argvs[name] = [sys.executable, "-m", "flexlink.ros.container", *options, *members,
                                "--ros-args", *ros_args]
-        for name, specs in self.groups().items():
+        for name, specs in groups.items():
             self.processes[name] = _Process(name, tuple(n.name for n in specs), argvs[name], self.out,
                                             self._lock)
 

@@ -28,7 +28,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from flexlink.errors import FlexlinkError, ParameterError
 from flexlink.ros.executor import CallbackError, LeanExecutor
-from flexlink.rt import RealtimeSettings, apply_realtime, problems_message
+from flexlink.rt import NORMAL, RealtimeSettings, apply_realtime, problems_message
 
 # How long a finishing node waits for its reliable subscribers to acknowledge what it published. Samples a
 # slow subscriber (a recorder on a loaded machine) has not yet received, or lost from a full transport
@@ -60,7 +60,7 @@ def run_node(node_factory: Callable[[], Node], args: Sequence[str] | None = None
 
 
 def run_nodes(node_factories: Sequence[Callable[[], Node]], args: Sequence[str] | None = None,
-              realtime: RealtimeSettings | None = None) -> int:
+              realtime: RealtimeSettings = NORMAL) -> int:
     """Run nodes in this process, on one :class:`~flexlink.ros.executor.LeanExecutor`, until shutdown;
     return the exit code.
 
@@ -87,7 +87,7 @@ def run_nodes(node_factories: Sequence[Callable[[], Node]], args: Sequence[str] 
         # scans only what the loop allocates, and a full collection costs microseconds, not milliseconds
         gc.collect()
         gc.freeze()
-        problems = apply_realtime(realtime) if realtime is not None else []
+        problems = apply_realtime(realtime)
         if problems:
             print(f"warning: {problems_message(problems)}", file=sys.stderr)
         dones = [d for d in (getattr(n, "done", None) for n in nodes) if d is not None]
