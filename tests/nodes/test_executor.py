@@ -224,3 +224,42 @@ def test_a_parameter_set_from_a_callback_is_not_lost(ros, spun):
     s.node.create_timer(0.01, lambda: s.node.set_parameters([Parameter("x", value=7)]))
     wait_for(lambda: s.node.get_parameter("x").value == 7, what="the parameter set by the timer")
     assert ros.get_param("lean_self", "x") == 7
+
+
+
+def test_shutdown_from_another_thread_waits_for_a_wait_set_build_in_progress(ros):
+    # CI found a spin building its wait set while shutdown() from another thread destroyed the executor's
+    # guard conditions: the spin thread died adding None. Shut down from inside the first build: shutdown()
+    # must wait for the spin to leave, then end it.
+    class ShutdownDuringBuild(LeanExecutor):
+        closer: threading.Thread | None = None
+
+        def _build(self):
+            if self.closer is None:
+                self.closer = threading.Thread(target=self.shutdown, daemon=True)
+                self.closer.start()
+                self.closer.join(0.5)  # the old shutdown() finished here, destroying the guards
+                self.finished_during_build = not self.closer.is_alive()
+            return super()._build()
+
+    node = Node("lean_build_shutdown", context=ros.context)
+    executor = ShutdownDuringBuild(context=ros.context)
+    executor.add_node(node)
+    errors: list[BaseException] = []
+
+    def spin() -> None:
+        try:
+            executor.spin()
+        except BaseException as exc:  # the test reads it
+            errors.append(exc)
+
+    thread = threading.Thread(target=spin, daemon=True)
+    thread.start()
+    thread.join(TIMEOUT_S)
+    assert not thread.is_alive(), "shutdown() did not end the spin"
+    assert executor.closer is not None
+    executor.closer.join(TIMEOUT_S)
+    assert not executor.closer.is_alive()
+    assert not executor.finished_during_build
+    assert not errors, errors
+    node.destroy_node()

@@ -94,15 +94,19 @@ class LeanExecutor(Executor):
         self._dirty = True
         self._ws: _WaitSet | None = None
         self._next_event_poll = 0.0
-        # held while a thread spins: shutdown() from another thread releases the handles only after the
-        # spin has left the wait (releasing them under it let rcl wait on destroyed entities)
-        self._spin_lock = threading.Lock()
+        # held while a thread spins: shutdown() from another thread destroys the guard conditions and
+        # releases the handles only after the spin has left _spin_once (releasing them under it let rcl wait
+        # on destroyed entities; destroying the guards under a rebuild left it adding None). Reentrant: a
+        # callback may shut its own executor down.
+        self._spin_lock = threading.RLock()
         self.rebuilds = 0  # how often the wait set was built (tests check it is not per wake)
 
     # --- entity set changes ----------------------------------------------------------------------------
     def wake(self) -> None:
         self._dirty = True
-        super().wake()
+        with self._shutdown_lock:  # rclpy's wake() races shutdown() destroying the guard condition
+            if self._guard is not None:
+                self._guard.trigger()
 
     def add_node(self, node: Node) -> bool:
         self._dirty = True
@@ -113,8 +117,13 @@ class LeanExecutor(Executor):
         super().remove_node(node)
 
     def shutdown(self, timeout_sec: float | None = None) -> bool:
-        done = super().shutdown(timeout_sec)  # wakes a spinning thread (its guard condition)
-        with self._spin_lock:
+        with self._shutdown_lock:  # flag and wake a spinning thread out of its wait, as rclpy does
+            if not self._is_shutdown:
+                self._is_shutdown = True
+                if self._guard is not None:
+                    self._guard.trigger()
+        with self._spin_lock:  # then clean up once it is out (rclpy destroys the guard conditions)
+            done = super().shutdown(timeout_sec)
             self._release()
         return done
 

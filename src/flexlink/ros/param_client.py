@@ -7,6 +7,8 @@ array, anything else a string.
 
 from __future__ import annotations
 
+import time
+from collections.abc import Callable
 from typing import Any, TextIO
 
 import rclpy
@@ -18,6 +20,8 @@ from rclpy.parameter_client import AsyncParameterClient
 from rclpy.task import Future
 
 from flexlink.errors import FlexlinkError
+
+RESEND_S = 1.0  # s before the first resend of an unanswered request (then doubling)
 
 _TYPE_NAMES = {
     1: "Boolean",
@@ -66,25 +70,39 @@ class ParamClient:
         self._node.destroy_node()
         self._context.try_shutdown()
 
-    def _result(self, future: Future, what: str) -> Any:
-        self._executor.spin_until_future_complete(future, timeout_sec=self.timeout)
-        if not future.done() or future.result() is None:
-            raise ParamError(f"{what} on {self.remote!r}: no answer within {self.timeout:g} s")
-        return future.result()
+    def _result(self, call: Callable[[], Future], what: str) -> Any:
+        """Send the request ``call()`` makes; resend it after RESEND_S, 2 RESEND_S... without an answer.
+
+        The service can be discovered (wait_for_services) before the server has discovered the client's
+        response reader; the server's rmw then drops the answer (Fast DDS waits 100 ms for the match). A
+        new client on a loaded machine hit it in CI. Every request here is idempotent, so asking again is
+        safe; the first answer wins.
+        """
+        deadline = time.monotonic() + self.timeout
+        wait = RESEND_S
+        while True:
+            future = call()
+            left = deadline - time.monotonic()
+            self._executor.spin_until_future_complete(future, timeout_sec=min(wait, max(left, 0.0)))
+            if future.done() and future.result() is not None:
+                return future.result()
+            if time.monotonic() >= deadline:
+                raise ParamError(f"{what} on {self.remote!r}: no answer within {self.timeout:g} s")
+            wait *= 2
 
     def list(self) -> list[str]:
-        return sorted(self._result(self._client.list_parameters(), "list_parameters").result.names)
+        return sorted(self._result(self._client.list_parameters, "list_parameters").result.names)
 
     def get(self, name: str) -> tuple[str, Any]:
         """(type name, value) of parameter ``name``."""
-        values = self._result(self._client.get_parameters([name]), "get_parameters").values
+        values = self._result(lambda: self._client.get_parameters([name]), "get_parameters").values
         if not values or values[0].type == 0:
             raise ParamError(f"parameter {name!r} is not set on {self.remote!r}")
         return _TYPE_NAMES.get(values[0].type, str(values[0].type)), parameter_value_to_python(values[0])
 
     def describe(self, name: str) -> str:
         return (
-            self._result(self._client.describe_parameters([name]), "describe_parameters")
+            self._result(lambda: self._client.describe_parameters([name]), "describe_parameters")
             .descriptors[0]
             .description
         )
@@ -93,7 +111,7 @@ class ParamClient:
         """Set ``name`` from its command-line text; a refusal raises ParamError with the node's reason."""
         value = get_parameter_value(text)
         param = Parameter(name=name, value=parameter_value_to_python(value))
-        result = self._result(self._client.set_parameters([param]), "set_parameters").results[0]
+        result = self._result(lambda: self._client.set_parameters([param]), "set_parameters").results[0]
         if not result.successful:
             raise ParamError(
                 f"setting {name} on {self.remote!r} failed: {result.reason or 'no reason given'}"
