@@ -160,27 +160,40 @@ class Ros:
             self._clients[node_name] = client
         return self._clients[node_name]
 
-    def _call(self, future) -> Any:
-        wait_for(future.done, what="a parameter service response")
-        return future.result()
+    def _call(self, call: Callable[[], Any]) -> Any:
+        """Send ``call()``'s request, again every 2 s unanswered: a server that has not yet discovered the
+        helper's response reader drops the answer (flexlink.ros.param_client does the same)."""
+        futures = [call()]
+
+        def answered() -> bool:
+            if any(f.done() for f in futures):
+                return True
+            if time.monotonic() - sent[-1] > 2.0:
+                futures.append(call())
+                sent.append(time.monotonic())
+            return False
+
+        sent = [time.monotonic()]
+        wait_for(answered, what="a parameter service response")
+        return next(f for f in futures if f.done()).result()
 
     def set_param(self, node_name: str, name: str, value: Any):
         """SetParameters (what ``ros2 param set`` calls); returns the SetParametersResult."""
-        return self._call(self.params(node_name).set_parameters([Parameter(name, value=value)])).results[0]
+        return self._call(lambda: self.params(node_name).set_parameters([Parameter(name, value=value)])).results[0]
 
     def set_params_atomically(self, node_name: str, **values: Any):
         params = [Parameter(k, value=v) for k, v in values.items()]
-        return self._call(self.params(node_name).set_parameters_atomically(params)).result
+        return self._call(lambda: self.params(node_name).set_parameters_atomically(params)).result
 
     def get_param(self, node_name: str, name: str) -> Any:
-        value = self._call(self.params(node_name).get_parameters([name])).values[0]
+        value = self._call(lambda: self.params(node_name).get_parameters([name])).values[0]
         return Parameter.from_parameter_msg(ParameterMsg(name=name, value=value)).value
 
     def get_param_msg(self, node_name: str, name: str):
-        return self._call(self.params(node_name).get_parameters([name])).values[0]
+        return self._call(lambda: self.params(node_name).get_parameters([name])).values[0]
 
     def describe(self, node_name: str, name: str):
-        return self._call(self.params(node_name).describe_parameters([name])).descriptors[0]
+        return self._call(lambda: self.params(node_name).describe_parameters([name])).descriptors[0]
 
     # --- the simulated graph, in-process ----------------------------------------------------------------
     def lockstep(self, duration: float, plant: dict | None = None, eso: dict | None = None,
