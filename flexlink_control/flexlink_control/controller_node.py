@@ -1,11 +1,13 @@
 """``controller``: the hub control law (flexlink.control.laws) on the ESO estimate and the reference.
 
-Subscribes ``eso/estimate``, ``reference`` and ``joint_states`` (computed torque uses the measured q, dq
-with the controller's own arm model, parameters ``model.*``; robust ADRC and LADRC with ``kf`` > 0 use the
-state's q_f, dq_f along that model's coupling M_rf/I_t); publishes ``torque_command`` (Float64) and
-``controller/status`` stamped with the state's stamp. A command is computed once per stamp, when the
-inputs the law needs (estimate and reference, plus joint_states with kf > 0; for computed_torque
-joint_states and reference) carry the same stamp, so in lockstep the output depends on the samples only,
+Subscribes ``eso/estimate``, ``reference`` and ``joint_states`` (computed torque acts on its own
+estimate of q, dq from the measured hub angle and the applied torque, flexlink.control.state_observer,
+with the controller's own arm model, parameters ``model.*``, advanced by the stamp difference in periods
+``h`` and restarted at the measured angle after a gap of more than OBSERVER_RESTART periods; robust ADRC
+and LADRC with ``kf`` > 0 use the state's q_f, dq_f along that model's coupling M_rf/I_t); publishes
+``torque_command`` (Float64) and ``controller/status`` stamped with the state's stamp. A command is
+computed once per stamp, when the inputs the law needs (estimate and reference, plus joint_states with
+kf > 0; for computed_torque joint_states and reference) carry the same stamp, so in lockstep the output depends on the samples only,
 not on their arrival order.
 
 Stale input: each joint_states sample that cannot be answered yet is checked. If a needed input is then
@@ -45,10 +47,12 @@ from flexlink.control.laws import (
     check_law_params,
     make_law,
 )
+from flexlink.control.state_observer import StateObserver
 from flexlink.errors import ControlError
 from flexlink.model.arm import ARM_PARAMS, ArmModel, ArmParameters
 from flexlink.params import ParamSpec
 from flexlink.ros.convert import (
+    JointSample,
     MessageError,
     controller_status,
     estimate,
@@ -80,12 +84,15 @@ CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (
     *_law_specs(),
     ParamSpec("switch_samples", 100, "a law switch hands the torque over from the old law to the new one "
               "linearly over this many samples (bumpless transfer; 1 = switch at once)", low=1),
+    ParamSpec("h", 1e-3, "sample period of joint_states (computed torque's state observer)", "s",
+              low=0.0, low_open=True),
     ParamSpec("stale_timeout", 0.05, "a needed input older than this makes the controller command zero "
               "torque (keep it several control periods long)", "s", low=0.0, low_open=True),
     *(dataclasses.replace(s, name=f"model.{s.name}", description=f"controller's arm model: {s.description}")
       for s in ARM_PARAMS),
 )
-READ_ONLY = ("model.modes",)
+READ_ONLY = ("model.modes", "h")
+OBSERVER_RESTART = 100  # periods: a longer gap restarts computed torque's state observer
 
 
 def law_values(law: str, values: dict) -> dict:
@@ -122,6 +129,8 @@ class ControllerNode(Node):
         self.model.hub_dynamics([0.0] * self.model.n, [0.0] * self.model.n)  # compile before time starts
         self.law: Law = self._make_law(dict(self.p), self.model)
         self._names = _needed_inputs(self.law)
+        self._observer: StateObserver | None = None  # computed torque's, built at its first sample
+        self._observed_ns = 0
         self.stale_count = 0
         self._inputs: dict[str, tuple | None] = {"estimate": None, "reference": None, "joint_states": None}
         self._done_ns = -1  # newest stamp a command was published for
@@ -147,6 +156,8 @@ class ControllerNode(Node):
             self.get_logger().info(f"law switched from {self.law.name} to {law.name}, handed over in "
                                    f"{merged['switch_samples']} samples")
             law = BumplessSwitch(self.law, law, merged["switch_samples"])
+        if model is not self.model or law.name != "computed_torque":
+            self._observer = None
         self.model, self.law, self._names = model, law, _needed_inputs(law)
 
     # --- inputs ---------------------------------------------------------------------------------------
@@ -185,14 +196,22 @@ class ControllerNode(Node):
         est, ref, js = (self._inputs[n] for n in ("estimate", "reference", "joint_states"))
         q, dq = (js[1].q, js[1].dq) if js is not None else (None, None)
         try:
-            if self.law.name == "computed_torque" and len(q) != self.model.n:
-                raise ControlError(f"joint_states has {len(q)} coordinates, the controller's model "
-                                   f"{self.model.n} (model.modes = {self.model.n - 1})")
+            if self.law.name == "computed_torque":
+                q, dq = self._observe(js[1])
             out = self.law.compute(ref[1], est[1] if est is not None else (0.0, 0.0, 0.0), q, dq)
         except ControlError as err:
             self.get_logger().error(f"no command for t={ns * 1e-9:.6f} s: {err}", throttle_duration_sec=1.0)
             return
         self._publish(ns, out, stale=False)
+
+    def _observe(self, sample: JointSample) -> tuple:
+        """Computed torque's estimate of (q, dq) at ``sample``: its measured hub angle and applied torque."""
+        periods = round((sample.ns - self._observed_ns) / seconds_to_ns(self.p["h"]))
+        if self._observer is None or periods > OBSERVER_RESTART:
+            self._observer = StateObserver(self.model, self.p["h"])
+            periods = 1
+        self._observed_ns = sample.ns
+        return self._observer.update(sample.q[0], sample.tau, max(periods, 1))
 
     def _check_stale(self, ns: int) -> None:
         """Command zero torque, stamped ``ns``, if a needed input is older than stale_timeout at ``ns``."""

@@ -25,6 +25,7 @@ from flexlink import metrics
 from flexlink.control import ESO, ESO_PARAMS, make_law
 from flexlink.control.laws import LAW_NAMES, LAW_PARAMS, b_hat, check_law_params
 from flexlink.control.presets import PRESETS
+from flexlink.control.state_observer import StateObserver
 from flexlink.errors import ParameterError
 from flexlink.model.arm import ARM_PARAMS, ArmParameters
 from flexlink.model.plant import Plant
@@ -178,6 +179,8 @@ def simulate(config: RunConfig) -> SimResult:
     noise = (sim["noise_std"] * rng.standard_normal(steps)).tolist()
     payload_step = round(sim["payload_time"] / h) if sim["payload_time"] > 0 else -1
     counts = sim["encoder_counts"]
+    # computed torque acts on its own estimate of the state from the measured hub angle (issue 9)
+    observer = StateObserver(plant.model, h) if config.law == "computed_torque" else None
 
     states, refs, ests, outs, f_true = [], [], [], [], []
     u_prev = 0.0
@@ -189,7 +192,10 @@ def simulate(config: RunConfig) -> SimResult:
         q[0] = hub_measurement(float(x[0]), noise[k], counts)
         e = eso.update(float(q[0]), u_prev)
         r = traj.sample(k * h)
-        out = law.compute(r, e, q, x[n:])
+        if observer is None:
+            out = law.compute(r, e, q, x[n:])
+        else:
+            out = law.compute(r, e, *observer.update(float(q[0]), u_prev))
         plant.advance(out.tau, disturbance[k])
         states.append(x)
         refs.append(r)

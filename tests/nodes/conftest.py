@@ -179,7 +179,8 @@ class Ros:
 
     def set_param(self, node_name: str, name: str, value: Any):
         """SetParameters (what ``ros2 param set`` calls); returns the SetParametersResult."""
-        return self._call(lambda: self.params(node_name).set_parameters([Parameter(name, value=value)])).results[0]
+        params = [Parameter(name, value=value)]
+        return self._call(lambda: self.params(node_name).set_parameters(params)).results[0]
 
     def set_params_atomically(self, node_name: str, **values: Any):
         params = [Parameter(k, value=v) for k, v in values.items()]

@@ -270,7 +270,7 @@ def test_ladrc_tracks_and_reports_pd_term():
 @pytest.mark.parametrize("name", ["robust_adrc", "ladrc"])
 def test_saturation_clips_and_flags(name):
     law = make_law(name, torque_limit=0.5, kf=0.0)
-    far = law.compute(RefSample(100.0, 0.0, 0.0), (0.0, 0.0, 50.0))
+    far = law.compute(RefSample(100.0, 0.0, 0.0), (0.0, 0.0, 500.0))
     assert abs(far.tau_unsaturated) > 0.5 and far.saturated
     assert far.tau == math.copysign(0.5, far.tau_unsaturated)
     near = law.compute(RefSample(0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
@@ -307,9 +307,8 @@ def test_integer_accepted_for_float_param():
 
 def test_make_law_defaults_names_and_errors():
     law = make_law("robust_adrc", coupling=COUPLING)
-    assert {k: law.params[k] for k in ("Ks", "lam", "epsilon", "b_min", "b_max", "kf")} == {
+    assert {k: law.params[k] for k in ("Ks", "lam", "epsilon", "b_min", "b_max", "phi", "kf")} == {
         k: v for k, v in DEFAULT.items() if k != "omega0"}
-    assert law.params["phi"] == 0.0
     assert make_law("ladrc", coupling=COUPLING).name == "ladrc"
     with pytest.raises(ParameterError, match="kf > 0 needs the link's coupling"):
         make_law("ladrc")

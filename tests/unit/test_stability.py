@@ -11,6 +11,7 @@ import pytest
 from flexlink.cli import main
 from flexlink.control import ESO, make_law
 from flexlink.control.stability import build_loop, certify, eso_map, linear_plant
+from flexlink.control.state_observer import StateObserver
 from flexlink.model.arm import TABLE_I, ArmModel
 from flexlink.model.plant import Plant, default_substeps
 from flexlink.sim import RunConfig, SimResult, run
@@ -46,7 +47,8 @@ def test_linear_plant_matches_the_arm_model_for_a_small_torque_pulse(zeta):
 
 def nonlinear_loop(config: RunConfig, x0: np.ndarray, steps: int, delay: int, r: float) -> np.ndarray:
     """The batch loop of flexlink.sim at rest (reference 0), with the command applied ``delay`` samples late
-    and the plant's torque scaled by r; the ESO is fed the applied (unscaled) command. Returns the states."""
+    and the plant's torque scaled by r; the ESO (computed torque: its state observer) is fed the applied
+    (unscaled) command. Returns the states."""
     plant = Plant(config.arm, H, x0=x0)
     model, n = plant.model, plant.model.n
     extra = (
@@ -56,13 +58,15 @@ def nonlinear_loop(config: RunConfig, x0: np.ndarray, steps: int, delay: int, r:
     )
     law = make_law(config.law, **config.law_params, **extra)
     eso = ESO(config.eso["omega0"], config.eso["b0"], H)
+    observer = StateObserver(model, H) if config.law == "computed_torque" else None
     pending, applied = [0.0] * delay, 0.0
     states = []
     for _ in range(steps):
         x = plant.x.copy()
         states.append(x)
         est = eso.update(float(x[0]), applied)
-        pending.append(law.compute(RefSample(0.0, 0.0, 0.0), est, x[:n], x[n:]).tau)
+        q, dq = (x[:n], x[n:]) if observer is None else observer.update(float(x[0]), applied)
+        pending.append(law.compute(RefSample(0.0, 0.0, 0.0), est, q, dq).tau)
         applied = pending.pop(0)
         plant.advance(r * applied)
     return np.array(states)
@@ -73,7 +77,7 @@ def nonlinear_loop(config: RunConfig, x0: np.ndarray, steps: int, delay: int, r:
     [
         ("ladrc", {"kf": 20.0}, 0, 1.0),
         ("ladrc", {"kf": 20.0}, 2, 1.3),
-        ("robust_adrc", {"phi": 0.05, "kf": 20.0, "zeta": 0.03}, 1, 0.8),  # beta = 1.17: |u_hat| terms
+        ("robust_adrc", {"phi": 0.05, "Ks": 1.0, "kf": 20.0, "zeta": 0.03}, 1, 0.8),  # beta = 1.17: |u_hat|
         ("computed_torque", {"zeta": 0.03}, 0, 1.0),
     ],
 )
@@ -117,10 +121,12 @@ GRID = [
     ("ladrc", {"kf": 20.0}, True, 12.0, (6.0, 10.0)),
     ("ladrc", {"kf": 0.0, "zeta": 0.03}, True, 12.0, (6.0, 10.0)),
     ("ladrc", {"kf": 100.0}, False, 30.0, (20.0, 28.0)),  # mode 1 decays, mode 2 is destabilised
-    ("robust_adrc", {"phi": 0.05, "kf": 0.0}, False, 12.0, (3.0, 7.0)),
-    ("robust_adrc", {"phi": 0.05, "kf": 20.0}, False, 12.0, (6.0, 10.0)),  # Ks/phi = 20 1/s: too soft
-    ("robust_adrc", {"phi": 0.01, "kf": 20.0}, True, 12.0, (6.0, 10.0)),
-    ("robust_adrc", {"phi": 0.05, "kf": 20.0, "zeta": 0.03}, False, 12.0, (6.0, 10.0)),
+    ("robust_adrc", {"phi": 0.05, "Ks": 1.0, "kf": 0.0}, False, 12.0, (3.0, 7.0)),
+    ("robust_adrc", {"phi": 0.05, "Ks": 1.0, "kf": 20.0}, False, 12.0, (6.0, 10.0)),  # Ks/phi = 20: soft
+    ("robust_adrc", {"phi": 0.01, "Ks": 1.0, "kf": 20.0}, True, 12.0, (6.0, 10.0)),
+    ("robust_adrc", {"phi": 0.05, "Ks": 1.0, "kf": 20.0, "zeta": 0.03}, False, 12.0, (6.0, 10.0)),
+    ("robust_adrc", {}, True, 12.0, (6.0, 10.0)),  # the default set
+    ("robust_adrc", {"Mc": 1.0}, True, 20.0, (10.0, 16.0)),  # mode 1 at 4.4 rad/s: longer windows
     ("computed_torque", {}, True, 12.0, (6.0, 10.0)),
     ("computed_torque", {"zeta": 0.03}, True, 12.0, (6.0, 10.0)),
 ]
@@ -151,18 +157,18 @@ def test_without_modal_damping_the_first_mode_is_left_near_its_clamped_frequency
 
 @pytest.mark.parametrize(("kf", "stable"), [(20.0, True), (0.0, False)])
 def test_relay_verdict_agrees_with_the_default_move(kf, stable):
-    cert = certify(RunConfig.from_values("robust_adrc", phi=0.0, kf=kf))
+    cert = certify(RunConfig.from_values("robust_adrc", phi=0.0, Ks=1.0, kf=kf))
     assert cert.relay is not None and cert.stable is stable
-    r = run("robust_adrc", duration=30.0, phi=0.0, kf=kf)
+    r = run("robust_adrc", duration=30.0, phi=0.0, Ks=1.0, kf=kf)
     E = mode_energy(r, 1)
     late, early = (float(np.max(E[(r.t >= t) & (r.t < t + 5.0)])) for t in (25.0, 10.0))
     assert (late < 0.5 * early) if stable else (late > 2.0 * early)
 
 
 def test_relay_chatter_is_the_predicted_period_two_limit_cycle():
-    relay = certify(RunConfig.from_values("robust_adrc", phi=0.0, kf=20.0)).relay
+    relay = certify(RunConfig.from_values("robust_adrc", phi=0.0, Ks=1.0, kf=20.0)).relay
     assert relay is not None and relay.chatter_frequency == pytest.approx(math.pi / H)
-    s = run("robust_adrc", duration=10.0, phi=0.0, kf=20.0).s[-1000:]
+    s = run("robust_adrc", duration=10.0, phi=0.0, Ks=1.0, kf=20.0).s[-1000:]
     assert np.mean(np.sign(s[1:]) != np.sign(s[:-1])) > 0.95  # alternating, with rare slips
     assert float(np.median(np.abs(np.diff(s)))) / 2.0 == pytest.approx(relay.chatter_amplitude, rel=0.2)
 

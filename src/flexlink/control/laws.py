@@ -167,8 +167,8 @@ ROBUST_ADRC_PARAMS: tuple[ParamSpec, ...] = (
               "rad/(N m s^2)", low=0.0, low_open=True),
     ParamSpec("b_max", DEFAULT["b_max"], "upper bound of the input gain b = 1/M_r* (A2, eq. 23)",
               "rad/(N m s^2)", low=0.0, low_open=True),
-    ParamSpec("phi", 0.0, "boundary-layer width: sat(s/phi) replaces sign(s); 0 = the paper's sign",
-              "rad/s", low=0.0),
+    ParamSpec("phi", DEFAULT["phi"], "boundary-layer width: sat(s/phi) replaces sign(s); 0 = the paper's "
+              "sign", "rad/s", low=0.0),
     KF,
     TORQUE_LIMIT,
 )

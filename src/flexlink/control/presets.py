@@ -19,6 +19,7 @@ PAPER: Final[Mapping[str, float]] = MappingProxyType({
     "b_min": 5e-3,
     "b_max": 10.0,
     "lam": 0.1,
+    "phi": 0.0,
     "kf": 0.0,
 })
 """Simulation values of Section 4: omega0 = 250 rad/s (the best of Tables II-III), Ks = 0.018 (Table IV),
@@ -30,18 +31,20 @@ PAPER_EXPERIMENT: Final[Mapping[str, float]] = MappingProxyType({
     "b_min": 5e-3,
     "b_max": 10.0,
     "lam": 0.2,
+    "phi": 0.0,
     "kf": 0.0,
 })
 """Experimental values of Section 5 (Quanser FLEXGAGE). The paper does not state omega0 for the rig."""
 
 DEFAULT: Final[Mapping[str, float]] = MappingProxyType({
     "omega0": 250.0,
-    "Ks": 1.0,
+    "Ks": 40.0,
     "epsilon": 0.0,
     "b_min": 40.0,
     "b_max": 55.0,
     "lam": 40.0,
-    "kf": 20.0,
+    "phi": 0.2,
+    "kf": 30.0,
 })
 """Default set, designed for the modelled Table I arm (derivation in README.md, "Parameter sets"):
 
@@ -51,13 +54,18 @@ DEFAULT: Final[Mapping[str, float]] = MappingProxyType({
 - omega0 = 250 rad/s as in the paper (Tables II-III); lam = 40 1/s puts the sliding-surface pole an
   octave below the observer (omega0/lam ~ 6) and 25 ms under the 5 s move.
 - epsilon = 0: the relative bound of A1 is useless near f_hat = 0, so the estimation error is covered by
-  the absolute margin instead: Ks = 1.0 rad/s^2 is twice eq26_min_Ks(F = 0.5) with F the largest
-  |f - f_hat| of the default run (0.46 rad/s^2; tests/unit/test_presets.py re-measures it).
-- kf = 20 1/s: active damping of the flexible modes (flexlink.control.laws.ModalDamping), for robust ADRC
+  the absolute margin instead: Ks must be at least eq26_min_Ks(F) with F the largest |f - f_hat| of the
+  default run (about 0.5 rad/s^2: Ks_min ~ 0.5; tests/unit/test_presets.py re-measures it).
+- phi = 0.2 rad/s, Ks = 40 rad/s^2: a boundary layer, linear gain Ks/phi = 200 1/s inside it (5 lam), the
+  reaching condition of eq. (26) with 80 times its margin outside. The relay (phi = 0, Ks = 1) is stable
+  on ideal measurements but not on the SRV02's 4096-count encoder: its effective gain falls with the
+  noise on s, and a 20 s default move ends with |q_f1| 0.27 m (issue 9; README "Parameter sets").
+- kf = 30 1/s: active damping of the flexible modes (flexlink.control.laws.ModalDamping), for robust ADRC
   and LADRC alike. Without it (the paper's hub-only law, kf = 0) the undamped first mode is pumped and a
-  60 s default move ends with q_r MAE 0.30 rad; with kf = 20 the 60 s runs at Mc = 0 and 0.3 kg and with a
-  payload change to 1 kg end with q_r SSE below 1.2e-5 rad and q_f1 SSE below 3e-5 m, the vibration
-  decaying (README "Parameter sets"). 40 damps faster but doubles the hub's excursion during the move.
+  60 s default move ends with q_r MAE 0.30 rad; with kf = 30 every 60 s robust ADRC run (Mc = 0, 0.3,
+  1 kg, a payload change) ends with q_r SSE <= 3.2e-5 rad and q_f1 SSE <= 4.5e-5 m, the vibration decaying
+  (README "Parameter sets"). kf = 20 leaves 6.6e-5 m at 1 kg; 40 doubles the hub's excursion during the
+  move and costs LADRC its delay margin at 1 kg.
 """
 
 PRESETS: Final[Mapping[str, Mapping[str, float]]] = MappingProxyType({

@@ -3,12 +3,14 @@
 The loop is the one :mod:`flexlink.sim` runs, sample by sample (h = control period, delay N >= 0):
 
     y_k      = q_r(t_k)                                      encoder reading (the plant's own state)
-    z_k      = ESO update of (z_k-1, y_k, a_k-1)             exact ZOH, current-observer form (eso.py)
+    z_k      = observer update of (z_k-1, y_k, a_k-1)        exact ZOH, current-observer form
     c_k      = law(z_k, q_k, dq_k), reference identically 0  the computed torque
     a_k      = c_k-N                                         applied over [t_k, t_k+1) (N = 0: the sim)
     x_k+1    = Ad x_k + r Bd a_k                             ZOH of the plant linearised at q = 0
 
-The ESO is fed the *applied* torque a_k-1, as the ``eso`` node is (joint_states effort). r scales the
+The observer is the ESO (eso.py) for the ADRC laws and computed torque's state observer
+(state_observer.py; z = the estimate of [q, dq], which the law then uses instead of the state). It is fed
+the *applied* torque a_k-1, as the ``eso`` node is (joint_states effort). r scales the
 torque entering the plant (the true input gain b = r / M_r*). Saturation, noise and the disturbance are
 left out (small signal). The certificate reports every pole of the resulting matrix A_cl, its spectral
 radius, the delay margin and the interval of b/b_hat over which the loop stays stable.
@@ -31,6 +33,7 @@ from numpy.typing import NDArray
 
 from flexlink.control.eso import ESO
 from flexlink.control.laws import b_hat
+from flexlink.control.state_observer import StateObserver
 from flexlink.errors import ParameterError
 from flexlink.model.arm import ArmModel, zoh
 
@@ -138,43 +141,49 @@ def linear_law(law: str, params: dict[str, Any], model: ArmModel) -> LinearLaw:
 
 @dataclass(frozen=True)
 class Loop:
-    """The pieces of A_cl: linear plant, ESO map and law at period h [s]; :meth:`matrix` assembles them."""
+    """The pieces of A_cl: linear plant, observer map (:func:`eso_map` or the state observer's) and law at
+    period h [s]; :meth:`matrix` assembles them."""
 
     Ad: Array
     Bd: Array
-    eso: tuple[Array, Array, Array]
+    observer: tuple[Array, Array, Array]
     law: LinearLaw
     n: int
     h: float
 
     def matrix(self, delay: int = 0, r: float = 1.0, g: float | None = None) -> Array:
-        """A_cl for the state S_k = [x_k, z_k-1, c_k-1, .., c_k-1-N] (size 2n + 3 + N + 1).
+        """A_cl for the state S_k = [x_k, z_k-1, c_k-1, .., c_k-1-N] (size 2n + nz + N + 1, nz the
+        observer's states).
 
         z_k = Ao z_k-1 + Ly q_r,k + Bu c_k-1-N; c_k = Kz.z_k + Kx.x_k; x_k+1 = Ad x_k + r Bd c_k-N.
         """
         nx, N = 2 * self.n, delay
-        ao, ly, bu = self.eso
+        ao, ly, bu = self.observer
+        nz = len(ao)
         kz, kx = self.law.gains(g)
-        dim = nx + 3 + N + 1
-        zrow = np.zeros((3, dim))
-        zrow[:, nx : nx + 3] = ao
-        zrow[:, nx + 3 + N] += bu
-        zrow[:, 0] += ly
+        dim = nx + nz + N + 1
+        zrow = np.zeros((nz, dim))
+        zrow[:, nx : nx + nz] = ao
+        zrow[:, nx + nz + N] += bu
+        zrow[:, 0] += ly.reshape(nz)
         crow = kz @ zrow
         crow[:nx] += kx
-        applied = crow if N == 0 else np.eye(dim)[nx + 3 + N - 1]
+        applied = crow if N == 0 else np.eye(dim)[nx + nz + N - 1]
         A = np.zeros((dim, dim))
         A[:nx, :nx] = self.Ad
         A[:nx] += r * np.outer(self.Bd, applied)
-        A[nx : nx + 3] = zrow
-        A[nx + 3] = crow
-        A[nx + 4 :, nx + 3 : nx + 3 + N] = np.eye(N)
+        A[nx : nx + nz] = zrow
+        A[nx + nz] = crow
+        A[nx + nz + 1 :, nx + nz : nx + nz + N] = np.eye(N)
         return A
 
     def labels(self, delay: int) -> list[str]:
-        """The group of every state of :meth:`matrix`: hub, mode1.., eso, command (c_k-1 .. c_k-1-N)."""
+        """The group of every state of :meth:`matrix`: hub, mode1.., eso, command (c_k-1 .. c_k-1-N).
+        Computed torque's estimate of [q, dq] counts with the coordinate it estimates."""
         modes = [f"mode{i}" for i in range(1, self.n)]
-        return ["hub", *modes, "hub", *modes, "eso", "eso", "eso"] + ["command"] * (delay + 1)
+        state = ["hub", *modes, "hub", *modes]
+        observer = state if len(self.observer[0]) == len(state) else ["eso"] * len(self.observer[0])
+        return [*state, *observer] + ["command"] * (delay + 1)
 
 
 def build_loop(config: RunConfig) -> Loop:
@@ -182,8 +191,12 @@ def build_loop(config: RunConfig) -> Loop:
     model = ArmModel(config.arm)
     h = config.sim["h"]
     Ad, Bd = linear_plant(model, h)
+    law = linear_law(config.law, config.law_params, model)
+    if config.law == "computed_torque":  # on its own estimate of [q, dq]: the gains act on the observer
+        observer = StateObserver(model, h).estimator_map()
+        return Loop(Ad, Bd, observer, LinearLaw(law.Kx, np.zeros_like(law.Kx)), model.n, h)
     eso = ESO(config.eso["omega0"], config.eso["b0"], h)
-    return Loop(Ad, Bd, eso_map(eso), linear_law(config.law, config.law_params, model), model.n, h)
+    return Loop(Ad, Bd, eso_map(eso), law, model.n, h)
 
 
 def spectral_radius(A: Array) -> float:
