@@ -7,8 +7,8 @@ with the controller's own arm model, parameters ``model.*``, advanced by the sta
 and LADRC with ``kf`` > 0 use the state's q_f, dq_f along that model's coupling M_rf/I_t); publishes
 ``torque_command`` (Float64) and ``controller/status`` stamped with the state's stamp. A command is
 computed once per stamp, when the inputs the law needs (estimate and reference, plus joint_states with
-kf > 0; for computed_torque joint_states and reference) carry the same stamp, so in lockstep the output depends on the samples only,
-not on their arrival order.
+kf > 0; for computed_torque joint_states and reference) carry the same stamp, so in lockstep the output
+depends on the samples only, not on their arrival order.
 
 Stale input: each joint_states sample that cannot be answered yet is checked. If a needed input is then
 older than ``stale_timeout`` relative to that state's stamp, the controller publishes
