@@ -9,6 +9,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 
 from flexlink.control.laws import make_law
+from flexlink.control.state_observer import StateObserver
 from flexlink.model.arm import TABLE_I, ArmModel
 from flexlink.ros.convert import eso_estimate, joint_state, reference, to_ns, to_time
 from flexlink.ros.qos import CLOCK_QOS
@@ -125,8 +126,12 @@ def test_law_switches_at_run_time_from_the_current_parameters(ros, ctl):
     assert ros.set_param("controller", "law", "computed_torque").successful
     io.send(2 * MS)
     status = io.status_number(2)
+    # computed torque acts on its own state observer, started at this first sample: the measured hub
+    # angle, modes and rates 0 (not the sample's q_f and rates, which a rig does not measure)
     model = ArmModel(TABLE_I)
-    expected = make_law("computed_torque", hub_dynamics=model.hub_dynamics).compute(REF, EST, Q, DQ)
+    q, dq = StateObserver(model, 1e-3).update(Q[0], 0.0)
+    assert q[0] == Q[0] and not q[1:].any() and not dq.any()
+    expected = make_law("computed_torque", hub_dynamics=model.hub_dynamics).compute(REF, EST, q, dq)
     assert status.law == "computed_torque" and status.tau == pytest.approx(expected.tau, rel=1e-12)
 
 
