@@ -187,6 +187,8 @@ def simulate(config: RunConfig) -> SimResult:
     for k in range(steps):
         if k == payload_step:
             plant.set_payload(Mc=sim["payload_Mc"])
+            if observer is not None:  # computed torque knows the model, as its hub_dynamics does
+                observer = observer.for_model(plant.model)
         x = plant.x
         q = x[:n].copy()
         q[0] = hub_measurement(float(x[0]), noise[k], counts)

@@ -28,7 +28,7 @@ def best_of(repeats: int, fn: Callable[[], object]) -> float:
     return min(times)
 
 
-def emit(name: str, value: float, unit: str, **extra: float | str) -> None:
+def emit(name: str, value: float | None, unit: str, **extra: float | str) -> None:
     print(json.dumps({"name": name, "value": value, "unit": unit, **extra}), flush=True)
 
 
@@ -288,13 +288,19 @@ def bench_long_runs() -> None:
     the RMS of the torque's sample-to-sample change, next to the noise-free run's)."""
     import numpy as np
 
+    from flexlink.errors import ModelError
     from flexlink.sim import run
 
     cases = {"Mc=0": dict(Mc=0.0), "Mc=0.3": dict(Mc=0.3), "Mc=1.0": dict(Mc=1.0),
              "payload 0.3->1.0 at 30 s": dict(payload_time=30.0, payload_Mc=1.0)}
     for law in ("robust_adrc", "ladrc", "computed_torque"):
         for case, values in cases.items():
-            r = run(law, duration=60.0, **values)
+            try:
+                r = run(law, duration=60.0, **values)
+            except ModelError as err:  # the loop diverged: the plant refused the state
+                emit("long_run_q_r_SSE", None, "rad", law=law, case=case, goal="<= 1e-4",
+                     diverged=str(err))
+                continue
             m, t, q1 = r.metrics(), r.t, np.abs(r.q[:, 1])
             early, late = float(q1[(t > 10) & (t < 15)].max()), float(q1[t > 55].max())
             emit("long_run_q_r_SSE", m["q_r"]["SSE"], "rad", law=law, case=case, goal="<= 1e-4",

@@ -81,3 +81,15 @@ def test_computed_torque_acts_on_the_measurement_not_the_truth():
     change = lambda r: float(np.sqrt(np.mean(np.diff(r.tau) ** 2)))  # noqa: E731
     assert change(quantised) > 10 * change(ideal)
     assert quantised.metrics()["q_r"]["RMSE"] < 1.5e-3  # and it still tracks (measured 1.2 mrad)
+
+
+def test_for_model_continues_the_estimate_on_the_new_model():
+    obs = StateObserver(MODEL, H)
+    obs.update(0.1, 0.0)
+    obs.update(0.1001, 0.2)
+    heavy = ArmModel(TABLE_I.replace(Mc=1.0))
+    new = obs.for_model(heavy)
+    np.testing.assert_array_equal(new.x, obs.x)
+    assert not np.allclose(new.Ad, obs.Ad)  # the heavier tip moves the modes
+    q, _ = new.update(0.1002, 0.2)  # a correction, not a restart at the measurement
+    assert q[0] != 0.1002

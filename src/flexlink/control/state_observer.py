@@ -48,7 +48,14 @@ class StateObserver(SteadyKalman):
         Qd = arm_process_noise(model, A, G, h, torque_std, modal_std)
         super().__init__(Ad, Bd, C, Qd, R, "state observer (hub angle)")
         self.n = n
+        self._settings = (h, torque_std, modal_std, angle_std, counts)
         self._started = False
+
+    def for_model(self, model: ArmModel) -> StateObserver:
+        """The same observer on ``model`` (a payload change), continuing from the current estimate."""
+        new = StateObserver(model, *self._settings)
+        new.x[:], new._started = self.x, self._started
+        return new
 
     def update(self, q_r: float, tau: float, periods: int = 1) -> tuple[NDArray[np.float64],
                                                                           NDArray[np.float64]]:
