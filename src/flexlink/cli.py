@@ -24,6 +24,7 @@ from flexlink.control.stability import certify
 from flexlink.errors import FlexlinkError, InputError, ParameterError
 from flexlink.metrics import print_table
 from flexlink.model.arm import ArmModel, ArmParameters
+from flexlink.proc import install_signal_handlers
 from flexlink.ros.launcher import LAYOUTS
 from flexlink.sim import LAWS, RunConfig, run
 
@@ -159,17 +160,10 @@ def cmd_run(args: argparse.Namespace) -> int:
     return 1  # pragma: no cover - execv does not return
 
 
-def _interrupt(signum: int, _frame: object) -> None:
-    raise KeyboardInterrupt(f"signal {signum}")
-
-
 def cmd_launch(args: argparse.Namespace) -> int:
-    import signal
-
     from flexlink.ros.launcher import Launch, load_graph
 
-    # SIGTERM (a supervisor, `kill`) stops the nodes and closes the bag the same way as Ctrl-C
-    signal.signal(signal.SIGTERM, _interrupt)
+    # SIGINT and SIGTERM (a supervisor, `kill`) stop the nodes and close the bag alike (main's handlers)
     graph = load_graph(args.graph)
     mode = args.mode or graph.modes[0]
     monitor = recorder = None
@@ -458,10 +452,16 @@ def _loop_arguments(p: argparse.ArgumentParser, assignments: str) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    # SIGINT and SIGTERM raise KeyboardInterrupt whatever was inherited (a background job of a script
+    # starts with SIGINT ignored): every command stops on either (flexlink.proc)
+    install_signal_handlers()
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
         return int(args.func(args))
+    except KeyboardInterrupt:
+        print("flexlink: interrupted", file=sys.stderr)
+        return 130
     except (ParameterError, InputError) as exc:
         print(f"flexlink: error: {exc}", file=sys.stderr)
         return 2

@@ -44,6 +44,7 @@ import yaml
 
 from flexlink.errors import FlexlinkError, ParameterError
 from flexlink.params import validate
+from flexlink.proc import child_env
 from flexlink.rt import RT_PARAMS, RealtimeSettings
 
 MODES = ("lockstep", "realtime")
@@ -222,9 +223,11 @@ class _Process:
         self.name = name
         self.members = members
         self.tail: collections.deque[str] = collections.deque(maxlen=LOG_TAIL)
-        # own process group: a terminal's Ctrl-C reaches the launcher only, which forwards it in order
+        # own process group: a terminal's Ctrl-C reaches the launcher only, which forwards it in order;
+        # FLEXLINK_PARENT_PID: the node ends with the launcher however it dies (flexlink.proc)
         self.popen = subprocess.Popen(
             argv,
+            env=child_env(),
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,
             text=True,

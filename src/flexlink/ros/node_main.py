@@ -13,7 +13,6 @@ is flushed, then destroyed.
 from __future__ import annotations
 
 import gc
-import signal
 import sys
 import time
 import traceback
@@ -27,6 +26,7 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 from flexlink.errors import FlexlinkError, ParameterError
+from flexlink.proc import die_with_parent, install_signal_handlers, parent_died
 from flexlink.ros.executor import CallbackError, LeanExecutor
 from flexlink.rt import NORMAL, RealtimeSettings, apply_realtime, problems_message
 
@@ -36,6 +36,8 @@ from flexlink.rt import NORMAL, RealtimeSettings, apply_realtime, problems_messa
 # writer when the process exits. A subscriber that died (SIGKILL) stays matched until DDS notices, so it is
 # waited for this long; below the launcher's STOP_GRACE, and a second signal ends the wait at once.
 FLUSH_TIMEOUT = 5.0
+# ... unless the launcher died: its nodes end within a second of it (issue 10), their subscribers dying too
+ORPHAN_FLUSH_TIMEOUT = 0.5
 SIGNAL_POLL = 0.05  # s: the longest a signal waits for the spin loop when the node is idle
 
 
@@ -48,10 +50,6 @@ def flush_publishers(node: Node, timeout: float = FLUSH_TIMEOUT) -> bool:
         left = max(0.0, end - time.monotonic())
         acked = publisher.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))) and acked
     return acked
-
-
-def _interrupt(signum: int, _frame: object) -> None:
-    raise KeyboardInterrupt(f"signal {signum}")
 
 
 def run_node(node_factory: Callable[[], Node], args: Sequence[str] | None = None) -> int:
@@ -73,9 +71,8 @@ def run_nodes(node_factories: Sequence[Callable[[], Node]], args: Sequence[str] 
     apply to the executor (calling) thread once the nodes exist; what cannot be applied is one warning.
     """
     rclpy.init(args=list(sys.argv if args is None else args), signal_handler_options=SignalHandlerOptions.NO)
-    # installed whatever was inherited: a background job of a shell starts with SIGINT ignored
-    signal.signal(signal.SIGINT, _interrupt)
-    signal.signal(signal.SIGTERM, _interrupt)
+    install_signal_handlers()  # whatever was inherited (flexlink.proc)
+    die_with_parent()  # started by the launcher: end with it, however it died
     nodes: list[Node] = []
     executor = LeanExecutor(max_wait=SIGNAL_POLL)
     code = 0
@@ -115,11 +112,12 @@ def run_nodes(node_factories: Sequence[Callable[[], Node]], args: Sequence[str] 
             stop = getattr(node, "stop", None)
             if callable(stop):
                 stop()
+        flush = ORPHAN_FLUSH_TIMEOUT if parent_died() else FLUSH_TIMEOUT
         for node in nodes:
             try:
-                if rclpy.ok() and not flush_publishers(node):
+                if rclpy.ok() and not flush_publishers(node, flush):
                     print(f"warning: a subscriber of {node.get_name()} did not acknowledge everything within "
-                          f"{FLUSH_TIMEOUT:g} s; what it had not received is lost with this process",
+                          f"{flush:g} s; what it had not received is lost with this process",
                           file=sys.stderr)
             except KeyboardInterrupt:
                 print("warning: flushing the publishers interrupted by a second signal", file=sys.stderr)

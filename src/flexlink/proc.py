@@ -1,0 +1,70 @@
+"""Process life cycle shared by every flexlink process: signal handlers whatever was inherited, and ending
+with the launcher however it died.
+
+- A shell starts a background job with SIGINT ignored, and Python then installs no KeyboardInterrupt handler
+  of its own, so `kill -INT` from a script did nothing to a backgrounded `flexlink launch` (issue 10).
+  :func:`install_signal_handlers` makes SIGINT and SIGTERM raise KeyboardInterrupt in every case.
+- A node started by the launcher gets the launcher's pid in ``FLEXLINK_PARENT_PID``; :func:`die_with_parent`
+  asks the kernel (Linux prctl PR_SET_PDEATHSIG) to send SIGTERM when that parent dies, SIGKILL and
+  out-of-memory kills included, so the node ends the way SIGTERM ends it (the bridge puts 0 V first), and
+  sends it at once if the parent is already gone (it died before the call). The signal follows the death of
+  the parent *thread* that started the child, so the launcher starts its processes from its main thread.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import os
+import signal
+import sys
+
+PARENT_ENV = "FLEXLINK_PARENT_PID"
+_PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
+
+
+def _interrupt(signum: int, _frame: object) -> None:
+    raise KeyboardInterrupt(f"signal {signum}")
+
+
+def install_signal_handlers() -> None:
+    """SIGINT and SIGTERM raise KeyboardInterrupt, whatever the process inherited (main thread only)."""
+    signal.signal(signal.SIGINT, _interrupt)
+    signal.signal(signal.SIGTERM, _interrupt)
+
+
+def child_env(env: dict[str, str] | None = None) -> dict[str, str]:
+    """The environment for a process this one starts and that must not outlive it."""
+    return {**(os.environ if env is None else env), PARENT_ENV: str(os.getpid())}
+
+
+def parent_died() -> bool:
+    """True if this process was started by a launcher (``FLEXLINK_PARENT_PID``) that is gone."""
+    text = os.environ.get(PARENT_ENV, "")
+    return text.isdigit() and os.getppid() != int(text)
+
+
+def die_with_parent(sig: int = signal.SIGTERM) -> bool:
+    """If ``FLEXLINK_PARENT_PID`` names this process's parent, have ``sig`` sent when it dies; True if armed.
+
+    Without the variable (a node started by hand, `flexlink run`, a test) nothing changes. Where prctl is
+    not available (not Linux) it warns once and returns False."""
+    text = os.environ.get(PARENT_ENV)
+    if not text:
+        return False
+    try:
+        parent = int(text)
+    except ValueError:
+        print(f"warning: {PARENT_ENV}={text!r} is not a process id; not watching the parent", file=sys.stderr)
+        return False
+    if not sys.platform.startswith("linux"):
+        print("warning: this platform has no parent-death signal; a killed launcher leaves this process",
+              file=sys.stderr)
+        return False
+    libc = ctypes.CDLL(ctypes.util.find_library("c"), use_errno=True)
+    if libc.prctl(_PR_SET_PDEATHSIG, int(sig), 0, 0, 0) != 0:
+        print(f"warning: prctl(PR_SET_PDEATHSIG) failed: {os.strerror(ctypes.get_errno())}", file=sys.stderr)
+        return False
+    if os.getppid() != parent:  # the launcher died before prctl: act as if the signal had come
+        os.kill(os.getpid(), sig)
+    return True
