@@ -1,5 +1,5 @@
 """Nodes never outlive their launcher, and every flexlink process obeys SIGINT whatever it inherited
-(issue 10 item 1; flexlink.proc). Real `flexlink launch` processes over real DDS, waited on, never slept on."""
+(issue 10 item 1; flexlink.proc). Real `flexlink launch` processes over real DDS; waits, no sleeps."""
 
 from __future__ import annotations
 
