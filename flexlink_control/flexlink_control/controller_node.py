@@ -61,6 +61,7 @@ from flexlink.ros.convert import (
     seconds_to_ns,
     to_ns,
 )
+from flexlink.ros.executor import newest_only
 from flexlink.ros.node_main import run_node
 from flexlink.ros.params import declare_specs
 from flexlink.ros.qos import CONTROL_QOS, INPUT_QOS
@@ -138,7 +139,9 @@ class ControllerNode(Node):
         self._status_pub = self.create_publisher(ControllerStatus, "controller/status", CONTROL_QOS)
         self.create_subscription(EsoEstimate, "eso/estimate", self._on_estimate, INPUT_QOS)
         self.create_subscription(Reference, "reference", self._on_reference, INPUT_QOS)
-        self.create_subscription(JointState, "joint_states", self._on_state, INPUT_QOS)
+        # newest state only: a controller that fell behind answers the present (its estimate and reference
+        # queues drain without computing until their stamps reach it; flexlink.ros.qos)
+        newest_only(self.create_subscription(JointState, "joint_states", self._on_state, INPUT_QOS))
 
     # --- parameters -----------------------------------------------------------------------------------
     def _make_law(self, values: dict, model: ArmModel) -> Law:

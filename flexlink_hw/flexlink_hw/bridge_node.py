@@ -48,6 +48,7 @@ from flexlink.hw.rig import Conversions
 from flexlink.hw.safety import Limits, SafetyError
 from flexlink.params import ParamSpec
 from flexlink.ros.convert import header, joint_names, joint_state
+from flexlink.ros.executor import newest_only
 from flexlink.ros.node_main import run_node
 from flexlink.ros.params import declare_specs
 from flexlink.ros.qos import CONTROL_QOS, INPUT_QOS
@@ -110,7 +111,8 @@ class BridgeNode(Node):
         self._system = Clock(clock_type=ClockType.SYSTEM_TIME)
         self._state_pub = self.create_publisher(JointState, "joint_states", CONTROL_QOS)
         self._status_pub = self.create_publisher(BridgeStatus, "hardware_bridge/status", CONTROL_QOS)
-        self._cmd_sub = self.create_subscription(Float64, "torque_command", self._on_command, INPUT_QOS)
+        self._cmd_sub = newest_only(
+            self.create_subscription(Float64, "torque_command", self._on_command, INPUT_QOS))
         self.create_service(SetBool, "hardware_bridge/arm", self._on_arm)
         self.create_service(Trigger, "hardware_bridge/reset", self._on_reset)
         self.create_timer(WATCH_S, self._watch)

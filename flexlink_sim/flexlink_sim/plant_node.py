@@ -53,6 +53,7 @@ from flexlink.model.arm import ARM_PARAMS, ArmParameters
 from flexlink.model.plant import Plant
 from flexlink.params import ParamSpec
 from flexlink.ros.convert import header, joint_names, joint_state, seconds_to_ns, to_ns, to_time
+from flexlink.ros.executor import newest_only
 from flexlink.ros.node_main import run_node
 from flexlink.ros.params import declare_specs
 from flexlink.ros.qos import CLOCK_QOS, CONTROL_QOS, INPUT_QOS, SUMMARY_QOS
@@ -140,7 +141,8 @@ class PlantNode(Node):
         self._state_pub = self.create_publisher(JointState, "joint_states", CONTROL_QOS)
         self._clock_pub = self.create_publisher(ClockMsg, "/clock", CLOCK_QOS)
         self._summary_pub = self.create_publisher(DiagnosticArray, "diagnostics", SUMMARY_QOS)
-        self._cmd_sub = self.create_subscription(Float64, "torque_command", self._on_command, INPUT_QOS)
+        self._cmd_sub = newest_only(
+            self.create_subscription(Float64, "torque_command", self._on_command, INPUT_QOS))
         self.create_subscription(ControllerStatus, "controller/status", self._on_status, INPUT_QOS)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._watchdog = self.create_timer(0.1, self._watch, clock=steady)

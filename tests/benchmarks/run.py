@@ -13,6 +13,9 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # tests/: the shared graph-run helper
+from graphrun import Run, bridge_statuses  # noqa: E402
+
 from flexlink.control import ESO, make_law
 from flexlink.sim import RunConfig, simulate
 from flexlink.trajectory import RefSample
@@ -78,64 +81,6 @@ def bench_step_cost() -> None:
         ratio=ours_s / theirs_s,
         goal="ratio <= 1.0",
     )
-
-
-def cpu_ticks(pid: int) -> int:
-    """utime + stime of a process [clock ticks]."""
-    with open(f"/proc/{pid}/stat") as handle:
-        fields = handle.read().rsplit(")", 1)[1].split()
-    return int(fields[11]) + int(fields[12])
-
-
-class Run:
-    """``flexlink launch`` in a subprocess: its output, the per-process CPU of the graph while it runs."""
-
-    def __init__(self, *args: str) -> None:
-        self.popen = subprocess.Popen(
-            [str(Path(sys.executable).with_name("flexlink")), "launch", *args],
-            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-        )
-        self.lines: list[str] = []
-        self._cpu: dict[str, tuple[float, int]] = {}
-        self.cpu_ms_per_s: dict[str, float] = {}
-
-    def _children(self) -> dict[str, int]:
-        """Process name (as the launcher prefixes its output) -> pid, for the launcher's children, and the
-        launcher itself (which runs the recorder with --record)."""
-        out = {"launcher": self.popen.pid}
-        for task in Path(f"/proc/{self.popen.pid}/task").iterdir():
-            for pid in (task / "children").read_text().split():
-                argv = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
-                names = [a.decode().split("__node:=")[1] for a in argv if a.startswith(b"__node:=")]
-                comps = [a.decode().rsplit(":", 1)[1] for a in argv if b"/" in a and b":" in a
-                         and not a.startswith(b"/")]
-                out["+".join(comps) if comps else (names[0] if names else pid)] = int(pid)
-        return out
-
-    def wait(self, mark_after: str, timeout: float = 900) -> int:
-        """Read the output to the end; CPU is sampled from the line containing ``mark_after`` to 2 s
-        before the end of the run (``--duration``) as the difference of /proc counters."""
-        assert self.popen.stdout is not None
-        marked = False
-        for line in self.popen.stdout:
-            self.lines.append(line)
-            if not marked and mark_after in line:
-                marked = True
-                now = time.monotonic()
-                self._cpu = {name: (now, cpu_ticks(pid)) for name, pid in self._children().items()}
-            if marked and "run summary" in line and not self.cpu_ms_per_s:
-                tick = os.sysconf("SC_CLK_TCK")
-                for name, pid in self._children().items():
-                    if name in self._cpu:
-                        t0, c0 = self._cpu[name]
-                        self.cpu_ms_per_s[name] = (cpu_ticks(pid) - c0) / tick * 1e3 / (time.monotonic() - t0)
-        return self.popen.wait(timeout=timeout)
-
-    def summary(self, node: str) -> dict:
-        for line in self.lines:
-            if f"[{node}]: run summary " in line:
-                return json.loads(line.split("run summary ", 1)[1])
-        raise RuntimeError(f"{node} printed no run summary:\n{''.join(self.lines[-40:])}")
 
 
 def lockstep_factor(layout: str) -> tuple[float, dict, dict]:
@@ -222,20 +167,6 @@ def bench_realtime() -> None:
          ratio=summary["latency_ms_p99"] / baseline, goal="ratio <= 1.5")
 
 
-def _statuses(bag: Path) -> list:
-    from rclpy.serialization import deserialize_message
-
-    from flexlink.bag import open_reader
-    from flexlink_msgs.msg import BridgeStatus
-
-    reader = open_reader(bag)
-    try:
-        conns = [c for c in reader.connections if c.topic == "/hardware_bridge/status"]
-        return [deserialize_message(bytes(d), BridgeStatus) for _, _, d in reader.messages(connections=conns)]
-    finally:
-        reader.close()
-
-
 def bench_virtual_rig() -> None:
     """The virtual rig at 1 kHz, 60 s recorded: command rate and age at the bridge, timeouts after the first
     arm; then the control container SIGKILLed mid-run: 0 V within command_timeout + 1 period of the last
@@ -250,7 +181,7 @@ def bench_virtual_rig() -> None:
         run = Run("virtual_robust_adrc", "--duration", "60", "--record", str(bag))
         code = run.wait("armed")
         bridge = run.summary("hardware_bridge")
-        st = _statuses(bag)
+        st = bridge_statuses(bag)
         first = next(i for i, m in enumerate(st) if m.armed)
         after = st[first:]
         timeouts = sum(1 for a, b in zip(after, after[1:], strict=False) if a.armed and b.watchdog_expired)
@@ -271,10 +202,10 @@ def bench_virtual_rig() -> None:
             if "armed" in line:
                 break
         time.sleep(5.0)  # into the move (t0 = 3 s after the first sample)
-        control = kill._children()["eso+controller+trajectory"]
+        control = kill.children()["eso+controller+trajectory"]
         os.kill(control, signal.SIGKILL)
         kill.wait("never")
-        st = _statuses(bag)
+        st = bridge_statuses(bag)
         last_armed = max(i for i, m in enumerate(st) if m.armed)
         zero = st[last_armed + 1]
         held = all(m.voltage_applied == 0.0 and not m.armed for m in st[last_armed + 1:])

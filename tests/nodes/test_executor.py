@@ -22,7 +22,7 @@ from rclpy.serialization import serialize_message
 from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
-from flexlink.ros.executor import RCLPY_VERSION, CallbackError, LeanExecutor
+from flexlink.ros.executor import RCLPY_VERSION, CallbackError, LeanExecutor, newest_only
 
 
 def test_rclpy_is_the_version_whose_internals_are_used():
@@ -262,4 +262,24 @@ def test_shutdown_from_another_thread_waits_for_a_wait_set_build_in_progress(ros
     assert not executor.closer.is_alive()
     assert not executor.finished_during_build
     assert not errors, errors
+    node.destroy_node()
+
+
+def test_a_newest_only_subscription_gets_the_newest_queued_message_and_counts_the_rest(ros):
+    # a node that fell behind answers the present, not its backlog (flexlink.ros.qos INPUT_QOS)
+    node = Node("lean_newest", context=ros.context)
+    got: list[float] = []
+    qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+    sub = newest_only(node.create_subscription(Float64, "lean_newest", lambda m: got.append(m.data), qos))
+    executor = LeanExecutor(context=ros.context)
+    executor.add_node(node)
+    pub = ros.helper.create_publisher(Float64, "lean_newest", qos)
+    wait_for(lambda: sub.get_publisher_count() == 1 and pub.get_subscription_count() == 1, what="matching")
+    for k in range(5):
+        pub.publish(Float64(data=float(k)))
+    wait_for(lambda: pub.wait_for_all_acked(), what="the five messages delivered")
+    while not got:
+        executor.spin_once(0.05)
+    assert got == [4.0] and executor.skipped == 4
+    executor.shutdown()
     node.destroy_node()

@@ -19,7 +19,12 @@ trivial nodes: 950 lockstep steps/s, 6 % of realtime deadlines met). This execut
 - lets a callback's exception end the spin, wrapped in :class:`CallbackError`, which names the node (a
   container of several nodes says which one failed) and chains the original traceback;
 - never waits longer than ``max_wait`` s, so Python's signal handlers (run only between bytecodes, and the
-  wait is in C) take effect within that time.
+  wait is in C) take effect within that time;
+- delivers only the newest queued message of a subscription marked with :func:`newest_only` (the control
+  nodes' inputs), counting the ones it skips in ``skipped``: a node that fell behind (a stopped or starved
+  process) otherwise answered its backlog one sample per wake, and on a loaded machine never caught up, so
+  its commands stayed several periods late, beyond the loop's delay margin (the fault campaign, issue 10:
+  a controller SIGSTOPped for 50 ms left the realtime arm oscillating).
 
 Callback groups are not consulted: one thread runs every callback, so nothing runs concurrently anyway.
 
@@ -58,6 +63,13 @@ from flexlink.errors import FlexlinkError
 RCLPY_VERSION = "7.1.6"  # the rclpy whose internals this module uses (tests check the installed one)
 MAX_WAIT = 0.05  # s: the longest one wait lasts, so a signal is handled within about this time
 EVENT_POLL = 0.1  # s between polls of the QoS event handlers
+
+
+def newest_only(subscription: Subscription) -> Subscription:
+    """Mark ``subscription`` so that :class:`LeanExecutor` hands its callback only the newest queued message
+    (the skipped ones are counted on the executor). Other executors ignore the mark."""
+    subscription._flexlink_newest = True  # type: ignore[attr-defined]
+    return subscription
 
 
 class CallbackError(FlexlinkError):
@@ -100,6 +112,7 @@ class LeanExecutor(Executor):
         # callback may shut its own executor down.
         self._spin_lock = threading.RLock()
         self.rebuilds = 0  # how often the wait set was built (tests check it is not per wake)
+        self.skipped = 0  # messages of newest_only subscriptions never handed to their callback
 
     # --- entity set changes ----------------------------------------------------------------------------
     def wake(self) -> None:
@@ -269,10 +282,15 @@ class LeanExecutor(Executor):
             if not self._live(sub, node, "subscriptions"):
                 continue
             # one message per wake, as rclpy's executors: a subscription with more queued is ready again
-            # at once, and a second take would mostly find nothing (a failed take costs half a good one)
+            # at once, and a second take would mostly find nothing (a failed take costs half a good one);
+            # a newest_only subscription takes until the queue is empty and keeps the last
             taken = sub.handle.take_message(sub.msg_type, sub.raw)
             if taken is None:
                 continue
+            if getattr(sub, "_flexlink_newest", False):
+                while (newer := sub.handle.take_message(sub.msg_type, sub.raw)) is not None:
+                    taken = newer
+                    self.skipped += 1
             if sub._callback_type is Subscription.CallbackType.MessageOnly:
                 self._guarded(node, "subscription", sub.callback, taken[0])
             else:

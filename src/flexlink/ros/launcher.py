@@ -42,7 +42,7 @@ from typing import Any, TextIO
 
 import yaml
 
-from flexlink.errors import FlexlinkError, ParameterError
+from flexlink.errors import FlexlinkError, InputError, ParameterError
 from flexlink.params import validate
 from flexlink.proc import child_env
 from flexlink.rt import RT_PARAMS, RealtimeSettings
@@ -55,6 +55,10 @@ STOP_GRACE = 10.0  # s between SIGINT and SIGTERM, and again before SIGKILL
 
 class LaunchError(FlexlinkError):
     """A graph could not be loaded or started, or a node of it died."""
+
+
+class GraphError(LaunchError, InputError):
+    """The graph file, or a package, executable or setting named in it, cannot be used (CLI exit 2)."""
 
 
 @dataclass(frozen=True)
@@ -87,13 +91,13 @@ def resolve_executable(package: str, executable: str) -> Path:
     try:
         prefix = Path(get_package_prefix(package))
     except PackageNotFoundError:
-        raise LaunchError(f"package {package!r} not found in the ament index (AMENT_PREFIX_PATH)") from None
+        raise GraphError(f"package {package!r} not found in the ament index (AMENT_PREFIX_PATH)") from None
     path = prefix / "lib" / package / executable
     if not (path.is_file() and os.access(path, os.X_OK)):
         found = (
             sorted(p.name for p in (prefix / "lib" / package).glob("*")) if (prefix / "lib").exists() else []
         )
-        raise LaunchError(
+        raise GraphError(
             f"no executable {executable!r} in package {package!r} (has: {', '.join(found) or 'none'})"
         )
     return path
@@ -104,13 +108,13 @@ def resolve_graph(graph: str) -> Path:
     path = Path(graph)
     if path.suffix in (".yaml", ".yml") or os.sep in graph:
         if not path.is_file():
-            raise LaunchError(f"graph file {graph!r} does not exist")
+            raise GraphError(f"graph file {graph!r} does not exist")
         return path
     for prefix in ament_prefixes():
         matches = sorted((prefix / "share").glob(f"*/graphs/{graph}.yaml"))
         if matches:
             return matches[0]
-    raise LaunchError(
+    raise GraphError(
         f"no graph named {graph!r} installed ({', '.join(installed_graphs()) or 'none installed'})"
     )
 
@@ -125,21 +129,21 @@ def load_graph(graph: str) -> Graph:
     try:
         data = yaml.safe_load(path.read_text())
     except yaml.YAMLError as exc:
-        raise LaunchError(f"{path}: not valid YAML: {exc}") from None
+        raise GraphError(f"{path}: not valid YAML: {exc}") from None
     if not isinstance(data, dict) or not isinstance(data.get("nodes"), list) or not data["nodes"]:
-        raise LaunchError(f"{path}: needs a non-empty 'nodes' list")
+        raise GraphError(f"{path}: needs a non-empty 'nodes' list")
     nodes = []
     for i, entry in enumerate(data["nodes"]):
         missing = [
             k for k in ("name", "package", "executable") if not isinstance(entry, dict) or k not in entry
         ]
         if missing:
-            raise LaunchError(f"{path}: nodes[{i}] lacks {', '.join(missing)}")
+            raise GraphError(f"{path}: nodes[{i}] lacks {', '.join(missing)}")
         container = entry.get("container")
         if container is not None and (not isinstance(container, str) or not container):
-            raise LaunchError(f"{path}: nodes[{i}].container must be a non-empty name, got {container!r}")
+            raise GraphError(f"{path}: nodes[{i}].container must be a non-empty name, got {container!r}")
         if container is not None and entry.get("args"):
-            raise LaunchError(f"{path}: nodes[{i}] is in container {container!r} and cannot have 'args'")
+            raise GraphError(f"{path}: nodes[{i}] is in container {container!r} and cannot have 'args'")
         nodes.append(
             NodeSpec(
                 str(entry["name"]),
@@ -151,34 +155,34 @@ def load_graph(graph: str) -> Graph:
         )
     names = [n.name for n in nodes]
     if len(set(names)) != len(names):
-        raise LaunchError(f"{path}: node names must be unique, got {names}")
+        raise GraphError(f"{path}: node names must be unique, got {names}")
     clash = sorted({n.container for n in nodes if n.container} & set(names))
     if clash:
-        raise LaunchError(f"{path}: container names must differ from node names, got {clash}")
+        raise GraphError(f"{path}: container names must differ from node names, got {clash}")
     plant = str(data.get("plant", names[0]))
     if plant not in names:
-        raise LaunchError(f"{path}: 'plant: {plant}' is not one of the nodes {names}")
+        raise GraphError(f"{path}: 'plant: {plant}' is not one of the nodes {names}")
     params = data.get("parameters") or {}
     if not isinstance(params, dict) or not all(
         isinstance(v, dict) and "ros__parameters" in v for v in params.values()
     ):
-        raise LaunchError(
+        raise GraphError(
             f"{path}: 'parameters' must be in the params-file format ({{node: {{ros__parameters: {{...}}}}}})"
         )
     modes = tuple(data.get("modes") or MODES)
     if not set(modes) <= set(MODES):
-        raise LaunchError(f"{path}: 'modes' must be a list of {', '.join(MODES)}, got {list(modes)}")
+        raise GraphError(f"{path}: 'modes' must be a list of {', '.join(MODES)}, got {list(modes)}")
     containers = data.get("containers") or {}
     named = {n.container for n in nodes if n.container}
     if not isinstance(containers, dict) or not set(containers) <= named:
-        raise LaunchError(f"{path}: 'containers' maps container names ({', '.join(sorted(named)) or 'none'}) "
+        raise GraphError(f"{path}: 'containers' maps container names ({', '.join(sorted(named)) or 'none'}) "
                           f"to their settings, got {containers!r}")
     settings = {}
     for name, values in containers.items():
         try:
             settings[name] = RealtimeSettings.of(validate(RT_PARAMS, values or {}))
         except ParameterError as err:
-            raise LaunchError(f"{path}: containers.{name}: {err}") from None
+            raise GraphError(f"{path}: containers.{name}: {err}") from None
     return Graph(path, tuple(nodes), plant, params, modes, settings)
 
 

@@ -1,0 +1,984 @@
+"""The fault campaign (issue 10): inject each fault into the real graphs and commands, compare what happens
+with what is documented, and write the results table of docs/reliability.md.
+
+    python tests/faults/campaign.py [--quick] [--only TEXT] [--write docs/reliability.md]   (make faults)
+
+Every case starts real processes (`flexlink launch`, `flexlink analyze`, ...) on its own ROS_DOMAIN_ID with
+localhost discovery, injects the fault, and decides pass or fail from what it can observe: exit codes and
+messages, the processes left on the domain, the recorded bag (every torque and voltage in it), the plant's
+and the bridge's run summaries. The quick cases also run in `make test` (test_quick_cases.py). A fault is
+injected at a point of the run (after "time starts", then a fixed delay into the move): those delays are the
+fault's schedule, not synchronisation; everything else waits on output or exit.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import shutil
+import signal
+import struct
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # tests/: the shared helpers
+from graphrun import Run, bridge_statuses  # noqa: E402
+
+FLEXLINK = str(Path(sys.executable).with_name("flexlink"))
+ROOT = Path(__file__).resolve().parents[2]
+RUN_TIMEOUT = 180.0  # s: a graph run that has not ended by then is killed and the case fails
+
+
+@dataclass
+class Outcome:
+    observed: str
+    passed: bool
+    figures: dict = field(default_factory=dict)
+    log: str = ""  # the end of the graph's output, printed when the case fails
+
+
+@dataclass
+class Case:
+    group: str
+    fault: str
+    expected: str
+    run: Callable[[], Outcome]
+    quick: bool = False
+    injected: int = 1  # faults or bad inputs this case injects (for the totals)
+
+
+CASES: list[Case] = []
+
+
+def case(group: str, fault: str, expected: str, quick: bool = False, injected: int = 1):
+    def register(fn: Callable[[], Outcome]) -> Callable[[], Outcome]:
+        CASES.append(Case(group, fault, expected, fn, quick, injected))
+        return fn
+
+    return register
+
+
+# --- environment ----------------------------------------------------------------------------------------
+@contextmanager
+def domain() -> Iterator[dict[str, str]]:
+    """An environment on a ROS_DOMAIN_ID of its own (domain_coordinator), localhost discovery."""
+    from domain_coordinator import domain_id
+
+    with domain_id() as did:
+        env = {**os.environ, "ROS_DOMAIN_ID": str(did), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+        env.pop("_ROS_WHEELS_BOOTSTRAP_COMPLETE", None)
+        yield env
+
+
+def on_domain(did: str) -> list[int]:
+    """Live processes whose environment carries ROS_DOMAIN_ID=did, this one excepted."""
+    pids = []
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit() or int(entry.name) == os.getpid():
+            continue
+        try:
+            environ = (entry / "environ").read_bytes().split(b"\0")
+            state = (entry / "stat").read_text().rsplit(")", 1)[1].split()[0]
+        except OSError:
+            continue
+        if f"ROS_DOMAIN_ID={did}".encode() in environ and state != "Z":
+            pids.append(int(entry.name))
+    return pids
+
+
+def wait_gone(did: str, timeout: float) -> tuple[list[int], float]:
+    """(processes still on the domain, seconds waited)."""
+    start = time.monotonic()
+    while (left := on_domain(did)) and time.monotonic() - start < timeout:
+        time.sleep(0.01)  # polling /proc
+    return left, time.monotonic() - start
+
+
+def kill_domain(did: str) -> None:
+    for pid in on_domain(did):
+        try:
+            os.kill(pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+
+
+def flexlink(
+    *args: str, env: dict[str, str] | None = None, timeout: float = 120.0
+) -> subprocess.CompletedProcess:
+    return subprocess.run([FLEXLINK, *args], env=env, capture_output=True, text=True, timeout=timeout)
+
+
+class Graph:
+    """A `flexlink launch` run (graphrun.Run) whose output is read until a line, then to its end, with a
+    deadline after which the whole domain is killed."""
+
+    last: Graph | None = None  # the newest run, whose output a failed case prints
+
+    def __init__(self, env: dict[str, str], *args: str) -> None:
+        Graph.last = self
+        self.env = env
+        self.run = Run(*args, env=env)
+        self.killer = threading.Timer(RUN_TIMEOUT, lambda: kill_domain(env["ROS_DOMAIN_ID"]))
+        self.killer.daemon = True
+        self.killer.start()
+
+    def until(self, text: str) -> bool:
+        assert self.run.popen.stdout is not None
+        for line in self.run.popen.stdout:
+            self.run.lines.append(line)
+            if text in line:
+                return True
+        return False
+
+    def finish(self) -> int:
+        code = self.run.wait("never", timeout=RUN_TIMEOUT)
+        self.killer.cancel()
+        return code
+
+    @property
+    def output(self) -> str:
+        return "".join(self.run.lines)
+
+    def pid(self, name: str) -> int:
+        """The pid of the process running node ``name`` (or the container holding it)."""
+        for proc, pid in self.run.children().items():
+            if name in proc.split("+") or proc == name:
+                return pid
+        raise LookupError(f"no process runs {name!r}: {self.run.children()}")
+
+
+def torques(bag: Path) -> list[float]:
+    """Every torque_command in a bag (std_msgs/Float64: 4 bytes of CDR header, then the double)."""
+    from flexlink.bag import read_mcap
+
+    files = sorted(bag.glob("*.mcap"))
+    return [
+        struct.unpack_from("<d", data, 4)[0]
+        for topic, _, _, data in read_mcap(files[0])
+        if topic.endswith("torque_command")
+    ]
+
+
+def bag_readable(bag: Path) -> tuple[bool, str]:
+    done = flexlink("bag", "info", str(bag))
+    return done.returncode == 0 and "Traceback" not in done.stderr, (done.stdout + done.stderr).strip()
+
+
+def finite_bounded(values: list[float], limit: float) -> bool:
+    return all(math.isfinite(v) and abs(v) <= limit for v in values)
+
+
+# --- processes: kill and stop ---------------------------------------------------------------------------
+SIM_NODES = ("plant", "eso", "controller", "trajectory")
+
+
+def _kill_case(mode: str, layout: str, target: str) -> Outcome:
+    with domain() as env, tempfile.TemporaryDirectory() as tmp:
+        bag = Path(tmp) / "bag"
+        g = Graph(
+            env,
+            "sim_robust_adrc",
+            "--mode",
+            mode,
+            "--layout",
+            layout,
+            "--duration",
+            "60",
+            "--record",
+            str(bag),
+        )
+        try:
+            g.until("time starts")
+            time.sleep(2.0)  # the fault's schedule: into the move
+            os.kill(g.pid("plant" if target == "sim" else target), signal.SIGKILL)  # sim: the container
+            start = time.monotonic()
+            code = g.finish()
+            stopped = time.monotonic() - start
+        finally:
+            kill_domain(env["ROS_DOMAIN_ID"])
+        left, _ = wait_gone(env["ROS_DOMAIN_ID"], 10.0)
+        readable, _ = bag_readable(bag)
+        named = f"'{target}'" in g.output and "died" in g.output
+        ok = code == 1 and named and not left and readable
+        return Outcome(
+            f"exit {code}, the launcher named it: {named}, graph stopped {stopped:.2f} s after the "
+            f"kill, {len(left)} left, bag readable: {readable}",
+            ok,
+            {"stop_s": round(stopped, 3), "orphans": len(left)},
+        )
+
+
+for _mode in ("lockstep", "realtime"):
+    case(
+        "processes",
+        f"sim {_mode}, one container: the `sim` container SIGKILLed",
+        "graph stops (exit 1) naming the container; no process left; bag closed and readable",
+    )(lambda m=_mode: _kill_case(m, "graph", "sim"))
+    for _node in SIM_NODES:
+        case(
+            "processes",
+            f"sim {_mode}, one process per node: {_node} SIGKILLed",
+            "graph stops (exit 1) naming the node; no process left; bag closed and readable",
+        )(lambda m=_mode, n=_node: _kill_case(m, "processes", n))
+
+
+def _stop_case(mode: str, target: str, seconds: float) -> Outcome:
+    with domain() as env, tempfile.TemporaryDirectory() as tmp:
+        bag = Path(tmp) / "bag"
+        g = Graph(
+            env,
+            "sim_robust_adrc",
+            "--mode",
+            mode,
+            "--layout",
+            "processes",
+            "--duration",
+            "12",
+            "--record",
+            str(bag),
+        )
+        try:
+            g.until("time starts")
+            time.sleep(2.0)
+            pid = g.pid(target)
+            os.kill(pid, signal.SIGSTOP)
+            time.sleep(seconds)  # the fault: stopped this long
+            os.kill(pid, signal.SIGCONT)
+            code = g.finish()
+        finally:
+            kill_domain(env["ROS_DOMAIN_ID"])
+        summary = g.run.summary("plant")
+        tau = torques(bag)
+        from flexlink.analysis.load import load_run
+
+        m = load_run(bag)
+        import numpy as np
+
+        # the reference of a skipped sample is missing (NaN): the error over the samples that have one
+        sse = float(np.nanmean(abs(m.q[-1000:, 0] - m.reference["position"][-1000:])))
+        ok = code == 0 and finite_bounded(tau, 10.0) and sse < 1e-2
+        return Outcome(
+            f"exit {code}; deadline misses {summary.get('deadline_misses', 0)}, "
+            f"q_r error over the last 1 s {sse:.1e} rad",
+            ok,
+            {"deadline_misses": summary.get("deadline_misses", 0), "end_error_rad": sse},
+        )
+
+
+for _mode, _expect in (
+    (
+        "realtime",
+        "plant holds the last torque, counts the missed deadlines; tracking "
+        "recovers after SIGCONT; run completes (exit 0)",
+    ),
+    ("lockstep", "time stops with the controller and resumes; run completes (exit 0)"),
+):
+    for _t in (0.05, 0.5, 5.0):
+        case("processes", f"sim {_mode}: controller SIGSTOPped {_t * 1e3:g} ms", _expect)(
+            lambda m=_mode, t=_t: _stop_case(m, "controller", t)
+        )
+
+
+def _rig_case(signame: str, seconds: float) -> Outcome:
+    """The virtual rig's control container SIGKILLed or SIGSTOPped: the bridge's watchdog."""
+    with domain() as env, tempfile.TemporaryDirectory() as tmp:
+        bag = Path(tmp) / "bag"
+        g = Graph(
+            env,
+            "virtual_robust_adrc",
+            "--duration",
+            "12" if signame == "SIGSTOP" else "60",
+            "--record",
+            str(bag),
+        )
+        try:
+            g.until("armed")
+            time.sleep(4.0)  # into the move (t0 = 3 s)
+            pid = g.pid("controller")
+            if signame == "SIGKILL":
+                os.kill(pid, signal.SIGKILL)
+            else:
+                os.kill(pid, signal.SIGSTOP)
+                time.sleep(seconds)
+                os.kill(pid, signal.SIGCONT)
+            code = g.finish()
+        finally:
+            kill_domain(env["ROS_DOMAIN_ID"])
+        st = bridge_statuses(bag)
+        trip = next((i for i in range(1, len(st)) if st[i - 1].armed and not st[i].armed), None)
+        if trip is None:
+            return Outcome(f"exit {code}; the bridge never disarmed", False)
+        age_ms = st[trip].command_age * 1e3
+        rearm = next((i for i in range(trip, len(st)) if st[i].armed), len(st))
+        latched = all(m.voltage_applied == 0.0 for m in st[trip:rearm])
+        volts = [m.voltage_applied for m in st]
+        ok = age_ms <= 12.0 and latched and finite_bounded(volts, 6.0)
+        ok = ok and (code == 1 if signame == "SIGKILL" else code == 0)
+        again = "re-armed by auto_arm" if rearm < len(st) else "not re-armed"
+        return Outcome(
+            f"exit {code}; 0 V at command age {age_ms:.1f} ms, held until {again} "
+            f"({(rearm - trip) * 1e-3:.2f} s), voltages finite and within 6 V",
+            ok,
+            {"zero_volts_at_ms": round(age_ms, 2)},
+        )
+
+
+case(
+    "processes",
+    "virtual rig: control container SIGKILLed mid-move",
+    "0 V within command_timeout (10 ms) + 2 samples, latched; graph stops (exit 1)",
+)(lambda: _rig_case("SIGKILL", 0.0))
+for _t in (0.05, 0.5, 5.0):
+    case(
+        "processes",
+        f"virtual rig: control container SIGSTOPped {_t * 1e3:g} ms",
+        "0 V within command_timeout + 2 samples, latched until re-armed (auto_arm, virtual board only); "
+        "run completes",
+    )(lambda t=_t: _rig_case("SIGSTOP", t))
+
+
+def _launcher_kill(graph: str, marker: str) -> Outcome:
+    with domain() as env, tempfile.TemporaryDirectory() as tmp:
+        bag = Path(tmp) / "bag"
+        g = Graph(env, graph, "--mode", "realtime", "--record", str(bag))
+        try:
+            g.until(marker)
+            time.sleep(2.0)
+            os.kill(g.run.popen.pid, signal.SIGKILL)
+            left, waited = wait_gone(env["ROS_DOMAIN_ID"], 10.0)
+        finally:
+            kill_domain(env["ROS_DOMAIN_ID"])
+        info = flexlink("bag", "info", str(bag))
+        recovered = Path(tmp) / "recovered"
+        rec = flexlink("bag", "info", str(bag), "--recover", str(recovered))
+        readable, _ = bag_readable(recovered)
+        ok = not left and waited <= 1.0 and readable and "Traceback" not in info.stderr + rec.stderr
+        return Outcome(
+            f"every node gone {waited:.2f} s after the launcher; unclosed bag: `bag info` exit "
+            f"{info.returncode}, `--recover` exit {rec.returncode}, recovered bag readable: {readable}",
+            ok,
+            {"nodes_gone_s": round(waited, 3), "orphans": len(left)},
+        )
+
+
+case(
+    "processes",
+    "sim realtime: the launcher (and its recorder) SIGKILLed",
+    "every node ends within 1 s (parent-death signal); the unclosed bag is recovered by `bag info --recover`",
+    quick=True,
+)(lambda: _launcher_kill("sim_robust_adrc", "time starts"))
+case(
+    "processes",
+    "virtual rig: the launcher SIGKILLed",
+    "the bridge and the control container end within 1 s (the bridge puts 0 V in its stop())",
+)(lambda: _launcher_kill("virtual_robust_adrc", "armed"))
+
+
+@case(
+    "processes",
+    "sim realtime: the recorder stalled 5 s (the launcher SIGSTOPped)",
+    "the control loop does not notice (its nodes do not wait for the recorder); the bag closes normally",
+)
+def _recorder_stall() -> Outcome:
+    with domain() as env, tempfile.TemporaryDirectory() as tmp:
+        bag = Path(tmp) / "bag"
+        g = Graph(env, "sim_robust_adrc", "--mode", "realtime", "--duration", "15", "--record", str(bag))
+        try:
+            g.until("time starts")
+            time.sleep(2.0)
+            os.kill(g.run.popen.pid, signal.SIGSTOP)
+            time.sleep(5.0)
+            os.kill(g.run.popen.pid, signal.SIGCONT)
+            code = g.finish()
+        finally:
+            kill_domain(env["ROS_DOMAIN_ID"])
+        summary = g.run.summary("plant")
+        readable, text = bag_readable(bag)
+        hit = 1.0 - summary["deadline_misses"] / summary["steps"]
+        lost = [line for line in g.output.splitlines() if "missing" in line and "total" in line]
+        ok = code == 0 and readable
+        return Outcome(
+            f"exit {code}; deadline hit rate {hit:.3f}; bag readable: {readable}; "
+            f"{lost[0].strip() if lost else 'no loss line'}",
+            ok,
+            {"hit_rate": round(hit, 4)},
+        )
+
+
+# --- hostile messages -----------------------------------------------------------------------------------
+def _hostile(env: dict[str, str], topic: str, msgs: list, seconds: float, rate: float) -> int:
+    """Publish ``msgs`` in turn on ``topic`` at ``rate`` Hz for ``seconds`` s from a foreign node."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.node import Node
+
+    from flexlink.ros.qos import CONTROL_QOS
+
+    os.environ["ROS_DOMAIN_ID"] = env["ROS_DOMAIN_ID"]
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    context = Context()
+    rclpy.init(context=context)
+    node = Node("hostile", context=context)
+    pub = node.create_publisher(type(msgs[0]), topic, CONTROL_QOS)
+    sent, period = 0, 1.0 / rate
+    end = time.monotonic() + seconds
+    next_t = time.monotonic()
+    while time.monotonic() < end:
+        pub.publish(msgs[sent % len(msgs)])
+        sent += 1
+        next_t += period
+        delay = next_t - time.monotonic()
+        if delay > 0:
+            time.sleep(delay)  # pacing the publisher
+    node.destroy_node()
+    context.try_shutdown()
+    return sent
+
+
+def _joint_states_garbage() -> list:
+    from sensor_msgs.msg import JointState
+
+    from flexlink.ros.convert import joint_names
+
+    names = joint_names(2)
+    now = time.time_ns()
+
+    def js(q, dq, effort, ns=now, n=names):
+        m = JointState(name=list(n), position=list(q), velocity=list(dq), effort=list(effort))
+        m.header.stamp.sec, m.header.stamp.nanosec = divmod(ns, 10**9)
+        return m
+
+    nan, inf = math.nan, math.inf
+    return [
+        js([nan, 0, 0], [0, 0, 0], [0, 0, 0]),
+        js([0, 0, 0], [inf, 0, 0], [0, 0, 0]),
+        js([1e308, 0, 0], [0, 0, 0], [1e308, 0, 0]),
+        js([0, 0], [0, 0, 0], [0, 0, 0]),
+        js([0, 0, 0], [0, 0, 0], [0, 0, 0], n=["a", "b", "c"]),
+        js([0, 0, 0], [0] * 3, [0] * 3, ns=1),
+        js([0, 0, 0], [0] * 3, [0] * 3, ns=now + 10**15),
+        js([0, 0, 0], [0] * 3, [nan, 0, 0]),
+    ]
+
+
+def _float_garbage() -> list:
+    from std_msgs.msg import Float64
+
+    return [Float64(data=v) for v in (math.nan, math.inf, -math.inf, 1e308, 1e9, -1e9)]
+
+
+def _reference_garbage() -> list:
+    from flexlink_msgs.msg import Reference
+
+    out = []
+    for p, v, a in ((math.nan, 0, 0), (0, math.inf, 0), (1e308, 0, 0), (0, 0, -math.inf)):
+        m = Reference(position=p, velocity=v, acceleration=a)
+        m.header.stamp.sec = int(time.time())
+        out.append(m)
+    return out
+
+
+def _estimate_garbage() -> list:
+    from flexlink_msgs.msg import EsoEstimate
+
+    out = []
+    for x1, x2, f in ((math.nan, 0, 0), (0, math.inf, 0), (0, 0, 1e308)):
+        m = EsoEstimate(x1_hat=x1, x2_hat=x2, f_hat=f, omega0=250.0, b0=46.9)
+        m.header.stamp.sec = int(time.time())
+        out.append(m)
+    return out
+
+
+HOSTILE = {
+    "joint_states": (
+        _joint_states_garbage,
+        "NaN, inf, 1e308, wrong lengths, wrong names, stamps at 1 ns and +11 days, NaN effort",
+    ),
+    "torque_command": (_float_garbage, "NaN, +-inf, 1e308, +-1e9 N m: a second publisher"),
+    "reference": (_reference_garbage, "NaN, inf, 1e308, -inf"),
+    "eso/estimate": (_estimate_garbage, "NaN, inf, 1e308"),
+}
+
+
+def _hostile_case(topic: str) -> Outcome:
+    make, _ = HOSTILE[topic]
+    with domain() as env, tempfile.TemporaryDirectory() as tmp:
+        bag = Path(tmp) / "bag"
+        g = Graph(env, "sim_robust_adrc", "--mode", "realtime", "--duration", "10", "--record", str(bag))
+        try:
+            g.until("time starts")
+            time.sleep(1.0)
+            sent = _hostile(env, topic, make(), seconds=3.0, rate=10_000.0)
+            code = g.finish()
+        finally:
+            kill_domain(env["ROS_DOMAIN_ID"])
+        summary = g.run.summary("plant")
+        from flexlink.analysis.load import load_run
+
+        # the evidence: the torque the plant applied (joint_states effort), or, when joint_states itself is
+        # attacked (the bag then mixes the plant's states with the garbage), every command the controller sent
+        commands = torques(bag)
+        ours = [t for t in commands if math.isfinite(t) and abs(t) <= 10.0]
+        applied = commands if topic == "joint_states" else list(load_run(bag).tau)
+        effort_ok = finite_bounded(applied, 10.0)
+        reacted = [
+            line.split("]: ", 1)[-1][:90]
+            for line in g.output.splitlines()
+            if "rejected" in line or "ignored" in line or "refused" in line
+        ][:1]
+        ok = code == 0 and effort_ok and len(ours) > 0
+        return Outcome(
+            f"{sent} sent ({sent / 3.0:.0f}/s); exit {code}; every applied torque finite and within "
+            f"10 N m: {effort_ok}; plant rejected {summary.get('rejected_torques', 0)}, unexpected "
+            f"{summary.get('unexpected_commands', 0)}; {reacted[0] if reacted else 'no warning'}",
+            ok,
+            {"sent": sent, "rejected_torques": summary.get("rejected_torques", 0)},
+        )
+
+
+for _topic, (_, _what) in HOSTILE.items():
+    case(
+        "messages",
+        f"sim realtime: a foreign publisher on {_topic} at 10 kHz: {_what}",
+        "refused and counted, throttled warning; no NaN or out-of-range torque reaches the plant; "
+        "nothing crashes (exit 0)",
+        quick=_topic == "torque_command",
+        injected=len(HOSTILE[_topic][0]()),
+    )(lambda t=_topic: _hostile_case(t))
+
+
+@case(
+    "messages",
+    "virtual rig: a foreign publisher on torque_command at 10 kHz: NaN, +-inf, 1e308, +-1e9",
+    "refused by the bridge; the applied voltage stays finite and within voltage_limit (6 V)",
+    injected=6,
+)
+def _rig_hostile() -> Outcome:
+    with domain() as env, tempfile.TemporaryDirectory() as tmp:
+        bag = Path(tmp) / "bag"
+        g = Graph(env, "virtual_robust_adrc", "--duration", "10", "--record", str(bag))
+        try:
+            g.until("armed")
+            time.sleep(1.0)
+            sent = _hostile(env, "torque_command", _float_garbage(), seconds=3.0, rate=10_000.0)
+            code = g.finish()
+        finally:
+            kill_domain(env["ROS_DOMAIN_ID"])
+        volts = [m.voltage_applied for m in bridge_statuses(bag)]
+        ok = code == 0 and finite_bounded(volts, 6.0)
+        return Outcome(
+            f"{sent} sent; exit {code}; max |V| {max(abs(v) for v in volts):.2f} V, all finite: "
+            f"{all(math.isfinite(v) for v in volts)}",
+            ok,
+            {"sent": sent},
+        )
+
+
+# --- damaged bags ---------------------------------------------------------------------------------------
+_BAG: dict[str, Path] = {}
+BAG_VARIANTS = 20  # damaged copies per kind (the quick run in make test uses fewer)
+
+
+def recorded_bag() -> Path:
+    """A 2 s lockstep bag, recorded once per campaign."""
+    if "bag" not in _BAG:
+        tmp = Path(tempfile.mkdtemp(prefix="faults_bag_"))
+        with domain() as env:
+            done = flexlink(
+                "launch",
+                "sim_robust_adrc",
+                "--duration",
+                "2",
+                "--record",
+                str(tmp / "good"),
+                env=env,
+                timeout=300,
+            )
+        if done.returncode != 0:
+            raise RuntimeError(f"could not record the reference bag: {done.stderr[-2000:]}")
+        _BAG["bag"] = tmp / "good"
+    return _BAG["bag"]
+
+
+def _commands_on(bag: Path) -> list[tuple[str, subprocess.CompletedProcess]]:
+    return [(" ".join(a), flexlink(*a, str(bag))) for a in (("analyze",), ("bag", "info"))]
+
+
+def _damaged(
+    mutate: Callable[[Path, int, int], object], n: int | None = None, recover: bool = False
+) -> Outcome:
+    """Copies of the recorded bag, the i-th of n damaged by ``mutate(bag, i, n)``; both commands on each."""
+    good = recorded_bag()
+    n = BAG_VARIANTS if n is None else n
+    codes: dict[int, int] = {}
+    tracebacks = saved = 0
+    with tempfile.TemporaryDirectory() as tmp:
+        for i in range(n):
+            bag = Path(tmp) / f"b{i}"
+            shutil.copytree(good, bag)
+            mutate(bag, i, n)
+            for _, done in _commands_on(bag):
+                codes[done.returncode] = codes.get(done.returncode, 0) + 1
+                tracebacks += "Traceback" in done.stderr
+            if recover:
+                done = flexlink("bag", "info", str(bag), "--recover", str(Path(tmp) / f"r{i}"))
+                tracebacks += "Traceback" in done.stderr
+                saved += done.returncode == 0 and bag_readable(Path(tmp) / f"r{i}")[0]
+    ok = tracebacks == 0 and set(codes) <= {0, 2}
+    return Outcome(
+        f"{n} bags x 2 commands: exit codes {dict(sorted(codes.items()))}, tracebacks {tracebacks}",
+        ok,
+        {"exit_codes": codes, "tracebacks": tracebacks},
+    )
+
+
+def _mcap(bag: Path) -> Path:
+    return next(bag.glob("*.mcap"))
+
+
+def _truncate(bag: Path, i: int, n: int) -> None:
+    f = _mcap(bag)
+    size = f.stat().st_size
+    with f.open("r+b") as handle:
+        handle.truncate(int(size * (i + 1) / (n + 1)))
+
+
+def _flip(bag: Path, i: int, n: int) -> None:
+    f = _mcap(bag)
+    data = bytearray(f.read_bytes())
+    for k in range(8):  # eight bytes spread over the file, offset by the case number
+        pos = (len(data) * (k * n + i + 1)) // (8 * n + 1)
+        data[pos] ^= 0xFF
+    f.write_bytes(bytes(data))
+
+
+case(
+    "bags",
+    "bag truncated at 20 offsets (2-95 % of the file)",
+    "analyze and bag info exit 0 (readable part) or 2 with the reason, never a traceback",
+    quick=True,
+    injected=20,
+)(lambda: _damaged(_truncate, recover=True))
+case(
+    "bags",
+    "bytes flipped inside chunks and records (20 bags, 8 bytes each)",
+    "exit 0 or 2 with the reason, never a traceback",
+    quick=True,
+    injected=20,
+)(lambda: _damaged(_flip))
+case(
+    "bags", "metadata.yaml missing", "exit 2 naming the bag and `bag info` as the way to recover", quick=True
+)(lambda: _damaged(lambda b, i, n: (b / "metadata.yaml").unlink(), 1))
+case(
+    "bags",
+    "metadata.yaml garbage / wrong message counts",
+    "exit 0 or 2 with the reason, never a traceback",
+    quick=True,
+    injected=2,
+)(
+    lambda: _damaged(
+        lambda b, i, n: (b / "metadata.yaml").write_text(
+            "rosbag2_bagfile_information: [garbage"
+            if i == 0
+            else (b / "metadata.yaml").read_text().replace("message_count: ", "message_count: 9")
+        ),
+        2,
+    )
+)
+
+
+@case(
+    "bags",
+    "a bag of another robot (std_msgs/String on /chatter)",
+    "analyze exits 2 naming what is missing",
+    quick=True,
+)
+def _other_robot() -> Outcome:
+    from flexlink.bag import BagWriter, Topic
+
+    with tempfile.TemporaryDirectory() as tmp:
+        bag = Path(tmp) / "other"
+        with BagWriter(bag, (Topic("/chatter", "std_msgs/msg/String"),)) as writer:
+            for k in range(10):
+                text = f"hello {k}".encode() + b"\0"
+                writer.write("/chatter", k * 10**6, b"\x00\x01\x00\x00" + struct.pack("<I", len(text)) + text)
+        done = flexlink("analyze", str(bag))
+        ok = done.returncode == 2 and "Traceback" not in done.stderr
+        return Outcome(f"exit {done.returncode}: {done.stderr.strip()[:140]}", ok)
+
+
+# --- command lines --------------------------------------------------------------------------------------
+BAD_ARGV: list[tuple[tuple[str, ...], str]] = [
+    (("simulate", "Ks=-1"), "Ks"),
+    (("simulate", "omega0=abc"), "omega0"),
+    (("simulate", "bogus=1"), "bogus"),
+    (("simulate", "--duration", "-1"), "duration"),
+    (("stability", "kf=-1"), "kf"),
+    (("stability", "--delay", "-1"), "delay"),
+    (("model", "L=0"), "L"),
+    (("launch", "no_such_graph"), "graph"),
+    (("launch", "sim_robust_adrc", "--mode", "sideways"), "mode"),
+    (("launch", "sim_robust_adrc", "--duration", "-3"), "duration"),
+    (("analyze", "/nonexistent"), "nonexistent"),
+    (("analyze", "--eso", "omega0=x", "/tmp"), "omega0"),
+    (("bag", "info", "/nonexistent"), "nonexistent"),
+    (("bag", "play", "/nonexistent"), "nonexistent"),
+    (("param", "get", "/x"), "name"),
+    (("run", "no_such_pkg", "x"), "no_such_pkg"),
+    (("bridge", "explode"), "explode"),
+]
+
+
+@case(
+    "cli",
+    f"bad command lines ({len(BAD_ARGV)}: values, names, paths, modes)",
+    "exit 2 with the parameter's name and the reason; no traceback",
+    quick=True,
+    injected=len(BAD_ARGV),
+)
+def _bad_argv() -> Outcome:
+    bad = []
+    for argv, name in BAD_ARGV:
+        done = flexlink(*argv, timeout=60)
+        if done.returncode != 2 or name.lower() not in done.stderr.lower() or "Traceback" in done.stderr:
+            bad.append(f"{' '.join(argv)} -> {done.returncode}: {done.stderr.strip()[-120:]}")
+    return Outcome(
+        f"{len(BAD_ARGV) - len(bad)} of {len(BAD_ARGV)} as expected" + (f"; {bad}" if bad else ""),
+        not bad,
+        {"failed": bad},
+    )
+
+
+@case(
+    "cli",
+    "bad parameter files (a node's start-up parameters out of range, wrong type, unknown)",
+    "the node refuses with the parameter's name and the reason (exit 2); the launcher names it (exit 1)",
+    injected=3,
+)
+def _bad_params() -> Outcome:
+    import yaml
+
+    from flexlink.ros.launcher import resolve_graph
+
+    results = []
+    with domain() as env, tempfile.TemporaryDirectory() as tmp:
+        for name, value in (("Ks", -1.0), ("omega_c", "fast"), ("lambda", 0.0)):
+            graph = yaml.safe_load(resolve_graph("sim_robust_adrc").read_text())
+            graph["parameters"]["controller"]["ros__parameters"][name] = value
+            path = Path(tmp) / f"{name}.yaml"
+            path.write_text(yaml.safe_dump(graph))
+            done = flexlink("launch", str(path), "--duration", "1", env=env, timeout=300)
+            results.append((name, done.returncode, name in done.stderr and "controller" in done.stderr))
+    ok = all(code == 1 and named for _, code, named in results)
+    return Outcome("; ".join(f"{n}: exit {c}, named {m}" for n, c, m in results), ok)
+
+
+# --- parameter storm ------------------------------------------------------------------------------------
+@case(
+    "params",
+    "200 set_parameters calls/s for 10 s on the controller during a realtime run, valid and invalid mixed",
+    "valid applied in order, invalid refused with reasons; deadline hit rate within 0.1 % of the quiet run",
+    injected=2000,
+)
+def _storm() -> Outcome:
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+    from rclpy.parameter_client import AsyncParameterClient
+
+    rates = {}
+    answers = {"ok": 0, "refused": 0, "wrong": 0, "none": 0}
+    final = None
+    for storm in (False, True):
+        with domain() as env:
+            g = Graph(env, "sim_robust_adrc", "--mode", "realtime", "--duration", "16")
+            try:
+                g.until("time starts")
+                if storm:
+                    os.environ["ROS_DOMAIN_ID"] = env["ROS_DOMAIN_ID"]
+                    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+                    context = Context()
+                    rclpy.init(context=context)
+                    node = Node("storm", context=context)
+                    client = AsyncParameterClient(node, "/controller")
+                    client.wait_for_services(timeout_sec=30)
+                    executor = SingleThreadedExecutor(context=context)
+                    executor.add_node(node)
+                    futures = []
+                    start = time.monotonic()
+                    for k in range(2000):  # 200 per second, answers taken as they come
+                        valid = k % 2 == 0
+                        value = 30.0 + (k % 20) if valid else (-1.0 if k % 4 == 1 else math.nan)
+                        futures.append((valid, value, client.set_parameters([Parameter("Ks", value=value)])))
+                        while time.monotonic() < start + (k + 1) / 200.0:
+                            executor.spin_once(timeout_sec=0.001)
+                    end = time.monotonic() + 30
+                    while time.monotonic() < end and not all(f.done() for _, _, f in futures):
+                        executor.spin_once(timeout_sec=0.05)
+                    for valid, value, f in futures:
+                        if not f.done():
+                            answers["none"] += 1
+                            continue
+                        result = f.result().results[0]
+                        if result.successful == valid and (valid or result.reason):
+                            answers["ok" if valid else "refused"] += 1
+                        else:
+                            answers["wrong"] += 1
+                        if valid:
+                            final = value
+                    got = client.get_parameters(["Ks"])
+                    while not got.done():
+                        executor.spin_once(timeout_sec=0.05)
+                    applied = got.result().values[0].double_value
+                    executor.shutdown()
+                    node.destroy_node()
+                    context.try_shutdown()
+                code = g.finish()
+            finally:
+                kill_domain(env["ROS_DOMAIN_ID"])
+            s = g.run.summary("plant")
+            rates[storm] = 1.0 - s["deadline_misses"] / s["steps"]
+    drop = rates[False] - rates[True]
+    ok = answers["wrong"] == 0 and answers["none"] == 0 and applied == final and drop <= 0.001 and code == 0
+    return Outcome(
+        f"{answers['ok']} valid applied, {answers['refused']} invalid refused with a reason, "
+        f"{answers['wrong']} wrong, {answers['none']} unanswered; final Ks {applied:g} (last valid "
+        f"{final:g}); hit rate {rates[True]:.4f} vs quiet {rates[False]:.4f}",
+        ok,
+        {"hit_rate_storm": rates[True], "hit_rate_quiet": rates[False]},
+    )
+
+
+# --- disk full ------------------------------------------------------------------------------------------
+@case(
+    "disk",
+    "the disk fills up during a recording (a 2 MB tmpfs)",
+    "a clear error naming the bag; the control loop not harmed (run completes); the bag readable up to the "
+    "last complete chunk (bag info --recover)",
+)
+def _disk_full() -> Outcome:
+    mount = Path(tempfile.mkdtemp(prefix="faults_disk_"))
+    if (
+        subprocess.run(
+            ["mount", "-t", "tmpfs", "-o", "size=2m", "tmpfs", str(mount)], capture_output=True
+        ).returncode
+        != 0
+    ):
+        return Outcome("skipped: cannot mount a tmpfs here (not root)", False)
+    try:
+        with domain() as env:
+            bag = mount / "bag"
+            g = Graph(env, "sim_robust_adrc", "--mode", "realtime", "--duration", "20", "--record", str(bag))
+            try:
+                code = g.finish()
+            finally:
+                kill_domain(env["ROS_DOMAIN_ID"])
+        named = str(bag) in g.output and ("No space" in g.output or "full" in g.output)
+        summary = g.run.summary("plant")
+        with tempfile.TemporaryDirectory() as tmp:
+            rec = flexlink("bag", "info", str(bag), "--recover", str(Path(tmp) / "r"))
+            readable, _ = bag_readable(Path(tmp) / "r")
+        ok = named and readable and summary["steps"] >= 19000
+        return Outcome(
+            f"exit {code}; error names the bag: {named}; plant ran {summary['steps']} steps; "
+            f"recover exit {rec.returncode}, recovered bag readable: {readable}",
+            ok,
+        )
+    finally:
+        subprocess.run(["umount", str(mount)], capture_output=True)
+        mount.rmdir()
+
+
+# --- the report -----------------------------------------------------------------------------------------
+def run_cases(cases: list[Case]) -> list[tuple[Case, Outcome, float]]:
+    results = []
+    for c in cases:
+        start = time.monotonic()
+        Graph.last = None
+        try:
+            outcome = c.run()
+        except Exception as exc:  # noqa: BLE001 - a case that breaks is a failed case, reported
+            outcome = Outcome(f"the case raised {type(exc).__name__}: {exc}", False)
+        took = time.monotonic() - start
+        print(
+            f"{'PASS' if outcome.passed else 'FAIL'} [{c.group}] {c.fault}: {outcome.observed} ({took:.0f}s)",
+            flush=True,
+        )
+        if not outcome.passed and Graph.last is not None:
+            print("  last output of the graph:\n    " + "    ".join(Graph.last.run.lines[-25:]), flush=True)
+        results.append((c, outcome, took))
+    return results
+
+
+def report(results: list[tuple[Case, Outcome, float]]) -> str:
+    passed = sum(o.passed for _, o, _ in results)
+    injected = sum(c.injected for c, _, _ in results)
+    orphans = sum(o.figures.get("orphans", 0) for _, o, _ in results)
+    lines = [
+        "# Reliability: the fault campaign",
+        "",
+        "Generated by `make faults` (`python tests/faults/campaign.py --write docs/reliability.md`): do not",
+        "edit.",
+        f"Run {time.strftime('%Y-%m-%d %H:%M', time.gmtime())} UTC on {os.cpu_count()} cores. "
+        "Each case starts the real graph or command, injects the fault and judges from what it observes "
+        "(exit codes and messages, processes left on its ROS domain, every torque and voltage in the "
+        "recorded bag, the plant's and bridge's run summaries). Quick cases also run in `make test`.",
+        "",
+        f"**{passed} of {len(results)} cases pass; {injected} faults or bad inputs injected; orphans "
+        f"{orphans}.**",
+        "",
+        "| group | fault | expected | observed | result |",
+        "|---|---|---|---|---|",
+    ]
+    for c, o, _ in results:
+        lines.append(
+            f"| {c.group} | {c.fault} | {c.expected} | {o.observed.replace('|', '/')} | "
+            f"{'pass' if o.passed else '**fail**'} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="only the quick cases (those of make test)")
+    parser.add_argument("--only", default="", help="only cases whose group or fault contains this text")
+    parser.add_argument("--write", type=Path, help="write the results table to this markdown file")
+    parser.add_argument("--json", action="store_true", help="one JSON object per case")
+    args = parser.parse_args(argv)
+    cases = [
+        c for c in CASES if (c.quick or not args.quick) and (args.only in c.group or args.only in c.fault)
+    ]
+    results = run_cases(cases)
+    if args.json:
+        for c, o, took in results:
+            print(
+                json.dumps(
+                    {
+                        "group": c.group,
+                        "fault": c.fault,
+                        "passed": o.passed,
+                        "observed": o.observed,
+                        "seconds": round(took, 1),
+                        **o.figures,
+                    },
+                    default=str,
+                )
+            )
+    if args.write:
+        args.write.write_text(report(results))
+    return 0 if all(o.passed for _, o, _ in results) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

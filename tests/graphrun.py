@@ -1,0 +1,86 @@
+"""A `flexlink launch` run in a subprocess, shared by the benchmarks and the fault campaign: its output
+line by line, its processes by name, the per-process CPU while it runs, the plant's or bridge's run
+summary, and the bridge's statuses from a recorded bag."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+
+def cpu_ticks(pid: int) -> int:
+    """utime + stime of a process [clock ticks]."""
+    with open(f"/proc/{pid}/stat") as handle:
+        fields = handle.read().rsplit(")", 1)[1].split()
+    return int(fields[11]) + int(fields[12])
+
+
+class Run:
+    """``flexlink launch`` in a subprocess: its output, the per-process CPU of the graph while it runs."""
+
+    def __init__(self, *args: str, env: dict[str, str] | None = None) -> None:
+        self.popen = subprocess.Popen(
+            [str(Path(sys.executable).with_name("flexlink")), "launch", *args],
+            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env, start_new_session=True,
+        )
+        self.lines: list[str] = []
+        self._cpu: dict[str, tuple[float, int]] = {}
+        self.cpu_ms_per_s: dict[str, float] = {}
+
+    def children(self) -> dict[str, int]:
+        """Process name (as the launcher prefixes its output) -> pid, for the launcher's children, and the
+        launcher itself (which runs the recorder with --record)."""
+        out = {"launcher": self.popen.pid}
+        for task in Path(f"/proc/{self.popen.pid}/task").iterdir():
+            for pid in (task / "children").read_text().split():
+                argv = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+                names = [a.decode().split("__node:=")[1] for a in argv if a.startswith(b"__node:=")]
+                comps = [a.decode().rsplit(":", 1)[1] for a in argv if b"/" in a and b":" in a
+                         and not a.startswith(b"/")]
+                out["+".join(comps) if comps else (names[0] if names else pid)] = int(pid)
+        return out
+
+    def wait(self, mark_after: str, timeout: float = 900) -> int:
+        """Read the output to the end; CPU is sampled from the line containing ``mark_after`` to 2 s
+        before the end of the run (``--duration``) as the difference of /proc counters."""
+        assert self.popen.stdout is not None
+        marked = False
+        for line in self.popen.stdout:
+            self.lines.append(line)
+            if not marked and mark_after in line:
+                marked = True
+                now = time.monotonic()
+                self._cpu = {name: (now, cpu_ticks(pid)) for name, pid in self.children().items()}
+            if marked and "run summary" in line and not self.cpu_ms_per_s:
+                tick = os.sysconf("SC_CLK_TCK")
+                for name, pid in self.children().items():
+                    if name in self._cpu:
+                        t0, c0 = self._cpu[name]
+                        self.cpu_ms_per_s[name] = (cpu_ticks(pid) - c0) / tick * 1e3 / (time.monotonic() - t0)
+        return self.popen.wait(timeout=timeout)
+
+    def summary(self, node: str) -> dict:
+        for line in self.lines:
+            if f"[{node}]: run summary " in line:
+                return json.loads(line.split("run summary ", 1)[1])
+        raise RuntimeError(f"{node} printed no run summary:\n{''.join(self.lines[-40:])}")
+
+
+
+def bridge_statuses(bag: Path) -> list:
+    """The bridge's BridgeStatus messages in a recorded bag, in order."""
+    from rclpy.serialization import deserialize_message
+
+    from flexlink.bag import open_reader
+    from flexlink_msgs.msg import BridgeStatus
+
+    reader = open_reader(bag)
+    try:
+        conns = [c for c in reader.connections if c.topic == "/hardware_bridge/status"]
+        return [deserialize_message(bytes(d), BridgeStatus) for _, _, d in reader.messages(connections=conns)]
+    finally:
+        reader.close()
