@@ -5,6 +5,7 @@
 #   make test    setup, then ruff + pytest
 #   make run     setup, then the default experiment through the node graph, and the batch comparison
 #   make bench   setup + bench deps, then tests/benchmarks/run.py (one JSON line per benchmark)
+#   make faults  setup, then the fault campaign (tests/faults/campaign.py) -> docs/reliability.md
 #   make lock    regenerate requirements/lock.txt after editing requirements/*.txt
 #   make clean   remove .venv and build/
 #
@@ -50,10 +51,10 @@ BENCH_STAMP := $(STAMPS)/bench-$(BENCH_HASH)
 pkg_stamp   = $(STAMPS)/pkg-$(1)-$(call hash_files,$(call tree_files,$(1)) tools/install_ament_python.sh)-$(DEPS_HASH)
 PKG_STAMPS  := $(foreach p,$(NODE_PKGS),$(call pkg_stamp,$(p)))
 
-.PHONY: help setup test lint run bench lock clean
+.PHONY: help setup test lint run bench faults lock clean
 
 help:
-	@sed -n '3,9s/^# \{0,1\}//p' $(firstword $(MAKEFILE_LIST))
+	@sed -n '3,10s/^# \{0,1\}//p' $(firstword $(MAKEFILE_LIST))
 
 ## ---- set-up -----------------------------------------------------------------------------------
 setup: $(DEPS_STAMP) $(MSGS_STAMP) $(CORE_STAMP) $(PKG_STAMPS)
@@ -118,6 +119,10 @@ run: setup
 
 bench: setup $(BENCH_STAMP)
 	$(PY) tests/benchmarks/run.py
+
+# every fault case against the real graphs (about 15 minutes here); writes the results table
+faults: setup
+	$(PY) tests/faults/campaign.py --write docs/reliability.md
 
 ## ---- maintenance ------------------------------------------------------------------------------
 # resolves requirements/*.txt from scratch (needs only the venv's pip, not the old lock)

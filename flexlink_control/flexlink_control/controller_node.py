@@ -137,10 +137,11 @@ class ControllerNode(Node):
         self._done_ns = -1  # newest stamp a command was published for
         self._cmd_pub = self.create_publisher(Float64, "torque_command", CONTROL_QOS)
         self._status_pub = self.create_publisher(ControllerStatus, "controller/status", CONTROL_QOS)
-        self.create_subscription(EsoEstimate, "eso/estimate", self._on_estimate, INPUT_QOS)
-        self.create_subscription(Reference, "reference", self._on_reference, INPUT_QOS)
-        # newest state only: a controller that fell behind answers the present (its estimate and reference
-        # queues drain without computing until their stamps reach it; flexlink.ros.qos)
+        # newest sample of each input: a controller that fell behind answers the present, at the newest stamp
+        # all three carry (flexlink.ros.qos); with the state alone newest, the estimate and reference queues
+        # stayed ten samples behind on a loaded machine and no stamp ever matched
+        newest_only(self.create_subscription(EsoEstimate, "eso/estimate", self._on_estimate, INPUT_QOS))
+        newest_only(self.create_subscription(Reference, "reference", self._on_reference, INPUT_QOS))
         newest_only(self.create_subscription(JointState, "joint_states", self._on_state, INPUT_QOS))
 
     # --- parameters -----------------------------------------------------------------------------------

@@ -149,6 +149,10 @@ def open_reader(path: Path | str) -> Reader:
         reader.open()
     except ReaderError as exc:
         raise BagError(f"{path}: not a readable rosbag2 bag: {exc}") from None
+    except Exception as exc:  # noqa: BLE001 - damaged bytes can fail any parser step (the fault campaign
+        # found a UnicodeDecodeError from a flipped byte in the summary section): report, never crash
+        raise BagError(f"{path}: damaged, not readable ({type(exc).__name__}: {exc}); "
+                       f"`flexlink bag info {path} --recover NEW_BAG` saves the complete chunks") from None
     return reader
 
 

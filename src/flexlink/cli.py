@@ -276,7 +276,9 @@ def _bag_info(path: str, recover_to: str | None) -> int:
         print(f"recovered {sum(scan.messages.values())} messages into {recover_to}")
     else:
         scan = bag.scan_mcap(files[0])
-    print(f"bag:       {root}: no metadata.yaml: the recorder did not close it (killed?)")
+    why = ("read record by record, as asked (--recover)" if (root / "metadata.yaml").exists()
+           else "no metadata.yaml: the recorder did not close it (killed?)")
+    print(f"bag:       {root}: {why}")
     state = "complete" if scan.stopped is None else f"then {scan.stopped}: the data after it is skipped"
     print(f"readable:  {scan.chunks} complete chunks, {sum(scan.messages.values())} messages ({state})")
     if scan.first_ns is not None and scan.last_ns is not None:

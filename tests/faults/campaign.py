@@ -34,6 +34,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # tests/: the shar
 from graphrun import Run, bridge_statuses  # noqa: E402
 
 FLEXLINK = str(Path(sys.executable).with_name("flexlink"))
+os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"  # this process's own nodes (hostile, storm)
 ROOT = Path(__file__).resolve().parents[2]
 RUN_TIMEOUT = 180.0  # s: a graph run that has not ended by then is killed and the case fails
 
@@ -76,7 +77,10 @@ def domain() -> Iterator[dict[str, str]]:
     with domain_id() as did:
         env = {**os.environ, "ROS_DOMAIN_ID": str(did), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
         env.pop("_ROS_WHEELS_BOOTSTRAP_COMPLETE", None)
-        yield env
+        try:
+            yield env
+        except OSError as exc:  # domain_id() takes an OSError for a busy domain and would try the next one
+            raise RuntimeError(f"{type(exc).__name__}: {exc}") from exc
 
 
 def on_domain(did: str) -> list[int]:
@@ -104,6 +108,9 @@ def wait_gone(did: str, timeout: float) -> tuple[list[int], float]:
 
 
 def kill_domain(did: str) -> None:
+    """SIGKILL what is left on the domain, and disarm the newest run's deadline."""
+    if Graph.last is not None:
+        Graph.last.killer.cancel()
     for pid in on_domain(did):
         try:
             os.kill(pid, signal.SIGKILL)
@@ -111,10 +118,21 @@ def kill_domain(did: str) -> None:
             pass
 
 
+def offline_env() -> dict[str, str]:
+    """The environment of a command that talks to no graph: no ROS_DOMAIN_ID of any case."""
+    return {k: v for k, v in os.environ.items() if k != "ROS_DOMAIN_ID"}
+
+
 def flexlink(
     *args: str, env: dict[str, str] | None = None, timeout: float = 120.0
 ) -> subprocess.CompletedProcess:
-    return subprocess.run([FLEXLINK, *args], env=env, capture_output=True, text=True, timeout=timeout)
+    return subprocess.run(
+        [FLEXLINK, *args],
+        env=offline_env() if env is None else env,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
 
 
 class Graph:
@@ -140,9 +158,10 @@ class Graph:
         return False
 
     def finish(self) -> int:
-        code = self.run.wait("never", timeout=RUN_TIMEOUT)
-        self.killer.cancel()
-        return code
+        try:
+            return self.run.wait("never", timeout=RUN_TIMEOUT)
+        finally:
+            self.killer.cancel()
 
     @property
     def output(self) -> str:
@@ -242,7 +261,7 @@ def _stop_case(mode: str, target: str, seconds: float) -> Outcome:
             "--layout",
             "processes",
             "--duration",
-            "12",
+            "30",
             "--record",
             str(bag),
         )
@@ -263,14 +282,18 @@ def _stop_case(mode: str, target: str, seconds: float) -> Outcome:
         m = load_run(bag)
         import numpy as np
 
-        # the reference of a skipped sample is missing (NaN): the error over the samples that have one
-        sse = float(np.nanmean(abs(m.q[-1000:, 0] - m.reference["position"][-1000:])))
-        ok = code == 0 and finite_bounded(tau, 10.0) and sse < 1e-2
+        # the reference of a skipped sample is missing (NaN): the error over the samples that have one.
+        # After a long open-loop hold the link rings down with mode 1's time constant (about 6 s at zeta
+        # 0.025): the error must fall by 3x from the 10 s after the stop to the last 5 s, or be small
+        err = np.abs(m.q[:, 0] - m.reference["position"])
+        after = float(np.nanmax(err[(m.t > 2.0) & (m.t < 12.0)]))
+        end = float(np.nanmax(err[m.t > m.t[-1] - 5.0]))
+        ok = code == 0 and finite_bounded(tau, 10.0) and (end < 1e-3 or end < after / 3.0) and end < 2e-2
         return Outcome(
-            f"exit {code}; deadline misses {summary.get('deadline_misses', 0)}, "
-            f"q_r error over the last 1 s {sse:.1e} rad",
+            f"exit {code}; deadline misses {summary.get('deadline_misses', 0)}; largest q_r error "
+            f"{after:.1e} rad in the 10 s after the stop, {end:.1e} rad over the last 5 s of 30",
             ok,
-            {"deadline_misses": summary.get("deadline_misses", 0), "end_error_rad": sse},
+            {"deadline_misses": summary.get("deadline_misses", 0), "end_error_rad": end},
         )
 
 
@@ -423,10 +446,8 @@ def _hostile(env: dict[str, str], topic: str, msgs: list, seconds: float, rate: 
 
     from flexlink.ros.qos import CONTROL_QOS
 
-    os.environ["ROS_DOMAIN_ID"] = env["ROS_DOMAIN_ID"]
-    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     context = Context()
-    rclpy.init(context=context)
+    rclpy.init(context=context, domain_id=int(env["ROS_DOMAIN_ID"]))
     node = Node("hostile", context=context)
     pub = node.create_publisher(type(msgs[0]), topic, CONTROL_QOS)
     sent, period = 0, 1.0 / rate
@@ -634,11 +655,10 @@ def _damaged(
                 tracebacks += "Traceback" in done.stderr
                 saved += done.returncode == 0 and bag_readable(Path(tmp) / f"r{i}")[0]
     ok = tracebacks == 0 and set(codes) <= {0, 2}
-    return Outcome(
-        f"{n} bags x 2 commands: exit codes {dict(sorted(codes.items()))}, tracebacks {tracebacks}",
-        ok,
-        {"exit_codes": codes, "tracebacks": tracebacks},
-    )
+    text = f"{n} bags x 2 commands: exit codes {dict(sorted(codes.items()))}, tracebacks {tracebacks}"
+    if recover:
+        text += f"; `bag info --recover` saved a readable bag from {saved} of {n}"
+    return Outcome(text, ok, {"exit_codes": codes, "tracebacks": tracebacks})
 
 
 def _mcap(bag: Path) -> Path:
@@ -663,14 +683,14 @@ def _flip(bag: Path, i: int, n: int) -> None:
 
 case(
     "bags",
-    "bag truncated at 20 offsets (2-95 % of the file)",
+    "bag truncated at 20 offsets, 5-95 % of the file (quick: 5)",
     "analyze and bag info exit 0 (readable part) or 2 with the reason, never a traceback",
     quick=True,
     injected=20,
 )(lambda: _damaged(_truncate, recover=True))
 case(
     "bags",
-    "bytes flipped inside chunks and records (20 bags, 8 bytes each)",
+    "bytes flipped inside chunks and records: 20 bags (quick: 5), 8 bytes each",
     "exit 0 or 2 with the reason, never a traceback",
     quick=True,
     injected=20,
@@ -806,10 +826,8 @@ def _storm() -> Outcome:
             try:
                 g.until("time starts")
                 if storm:
-                    os.environ["ROS_DOMAIN_ID"] = env["ROS_DOMAIN_ID"]
-                    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
                     context = Context()
-                    rclpy.init(context=context)
+                    rclpy.init(context=context, domain_id=int(env["ROS_DOMAIN_ID"]))
                     node = Node("storm", context=context)
                     client = AsyncParameterClient(node, "/controller")
                     client.wait_for_services(timeout_sec=30)

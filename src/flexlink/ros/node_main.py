@@ -113,9 +113,10 @@ def run_nodes(node_factories: Sequence[Callable[[], Node]], args: Sequence[str] 
             if callable(stop):
                 stop()
         flush = ORPHAN_FLUSH_TIMEOUT if parent_died() else FLUSH_TIMEOUT
+        end = time.monotonic() + flush  # one budget for all the nodes of the process
         for node in nodes:
             try:
-                if rclpy.ok() and not flush_publishers(node, flush):
+                if rclpy.ok() and not flush_publishers(node, max(0.0, end - time.monotonic())):
                     print(f"warning: a subscriber of {node.get_name()} did not acknowledge everything within "
                           f"{flush:g} s; what it had not received is lost with this process",
                           file=sys.stderr)

@@ -14,13 +14,13 @@ CONTROL_QOS (joint_states, reference, eso/estimate, torque_command, controller/s
 
 INPUT_QOS (the control nodes' own subscriptions to those topics): RELIABLE, KEEP_LAST 10, VOLATILE. Ten
 periods ride out a scheduling hiccup without dropping samples the observer integrates (each is checked,
-and a bad one counted, even when it arrives back to back with its successor). The controller's joint_states
+and a bad one counted, even when it arrives back to back with its successor). The controller's three inputs
 and the plant's and bridge's torque_command are taken newest-only by the executor
 (flexlink.ros.executor.newest_only): answering a backlog one sample per wake, a controller stopped for
 50 ms never caught up on two loaded cores and its commands stayed beyond the loop's delay margin (the
-fault campaign); now it answers the newest state, and its estimate and reference queues drain without
-computing until their stamps reach it. Depth-1000 queues answered 350-630 ms late. Recorders and monitors
-subscribe with their own deep queues.
+fault campaign); now it answers the newest stamp its state, estimate and reference share (with the state
+alone newest, the other two queues stayed ten samples behind and no stamp matched). Depth-1000 queues
+answered 350-630 ms late. Recorders and monitors subscribe with their own deep queues.
 
 CLOCK_QOS (/clock): RELIABLE, KEEP_LAST 1000, VOLATILE. rclpy's TimeSource (use_sim_time) reads it
 BEST_EFFORT with depth 1, which a reliable writer matches, and only ever uses the newest time; the writer
