@@ -5,10 +5,14 @@ with the launcher however it died.
   of its own, so `kill -INT` from a script did nothing to a backgrounded `flexlink launch` (issue 10).
   :func:`install_signal_handlers` makes SIGINT and SIGTERM raise KeyboardInterrupt in every case.
 - A node started by the launcher gets the launcher's pid in ``FLEXLINK_PARENT_PID``; :func:`die_with_parent`
-  asks the kernel (Linux prctl PR_SET_PDEATHSIG) to send SIGTERM when that parent dies, SIGKILL and
+  asks the kernel (Linux prctl PR_SET_PDEATHSIG) to send SIGHUP when that parent dies, SIGKILL and
   out-of-memory kills included, so the node ends the way SIGTERM ends it (the bridge puts 0 V first), and
   sends it at once if the parent is already gone (it died before the call). The signal follows the death of
   the parent *thread* that started the child, so the launcher starts its processes from its main thread.
+  SIGHUP, not SIGTERM, so that the node knows it is orphaned (:func:`parent_died`) and keeps its final
+  flush short: when a multi-threaded launcher is killed, its main thread can die first, and the child then
+  still sees the launcher's pid as its parent until the other threads are gone (measured: a 5 s flush).
+  A terminal's hangup (a closed SSH session) ends any flexlink process the same clean way.
 """
 
 from __future__ import annotations
@@ -23,14 +27,25 @@ PARENT_ENV = "FLEXLINK_PARENT_PID"
 _PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
 
 
+_hung_up = False  # SIGHUP came: the launcher (or the terminal) is gone
+
+
 def _interrupt(signum: int, _frame: object) -> None:
     raise KeyboardInterrupt(f"signal {signum}")
 
 
+def _hangup(signum: int, _frame: object) -> None:
+    global _hung_up
+    _hung_up = True
+    raise KeyboardInterrupt(f"signal {signum}: hangup (the launcher or the terminal is gone)")
+
+
 def install_signal_handlers() -> None:
-    """SIGINT and SIGTERM raise KeyboardInterrupt, whatever the process inherited (main thread only)."""
+    """SIGINT and SIGTERM raise KeyboardInterrupt, whatever the process inherited; SIGHUP too, noting that
+    the parent is gone (main thread only)."""
     signal.signal(signal.SIGINT, _interrupt)
     signal.signal(signal.SIGTERM, _interrupt)
+    signal.signal(signal.SIGHUP, _hangup)
 
 
 def child_env(env: dict[str, str] | None = None) -> dict[str, str]:
@@ -39,12 +54,13 @@ def child_env(env: dict[str, str] | None = None) -> dict[str, str]:
 
 
 def parent_died() -> bool:
-    """True if this process was started by a launcher (``FLEXLINK_PARENT_PID``) that is gone."""
+    """True after a hangup, or if this process was started by a launcher (``FLEXLINK_PARENT_PID``) that is
+    gone."""
     text = os.environ.get(PARENT_ENV, "")
-    return text.isdigit() and os.getppid() != int(text)
+    return _hung_up or (text.isdigit() and os.getppid() != int(text))
 
 
-def die_with_parent(sig: int = signal.SIGTERM) -> bool:
+def die_with_parent(sig: int = signal.SIGHUP) -> bool:
     """If ``FLEXLINK_PARENT_PID`` names this process's parent, have ``sig`` sent when it dies; True if armed.
 
     Without the variable (a node started by hand, `flexlink run`, a test) nothing changes. Where prctl is

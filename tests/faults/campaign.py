@@ -327,6 +327,7 @@ def _rig_case(signame: str, seconds: float) -> Outcome:
             g.until("armed")
             time.sleep(4.0)  # into the move (t0 = 3 s)
             pid = g.pid("controller")
+            faulted_at = time.time_ns()  # the statuses' stamps are system time
             if signame == "SIGKILL":
                 os.kill(pid, signal.SIGKILL)
             else:
@@ -337,16 +338,22 @@ def _rig_case(signame: str, seconds: float) -> Outcome:
         finally:
             kill_domain(env["ROS_DOMAIN_ID"])
         st = bridge_statuses(bag)
-        trip = next((i for i in range(1, len(st)) if st[i - 1].armed and not st[i].armed), None)
+        stamp = [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in st]
+        trip = next(
+            (i for i in range(1, len(st)) if st[i - 1].armed and not st[i].armed and stamp[i] >= faulted_at),
+            None,
+        )
         if trip is None:
-            return Outcome(f"exit {code}; the bridge never disarmed", False)
+            return Outcome(f"exit {code}; the bridge never disarmed after the fault", False)
         age_ms = st[trip].command_age * 1e3
         rearm = next((i for i in range(trip, len(st)) if st[i].armed), len(st))
         latched = all(m.voltage_applied == 0.0 for m in st[trip:rearm])
         volts = [m.voltage_applied for m in st]
         ok = age_ms <= 12.0 and latched and finite_bounded(volts, 6.0)
         ok = ok and (code == 1 if signame == "SIGKILL" else code == 0)
-        again = "re-armed by auto_arm" if rearm < len(st) else "not re-armed"
+        fault = next((m.fault for m in st[trip:rearm] if m.fault), "")
+        again = "re-armed by auto_arm" if rearm < len(st) else f"the end, latched: {fault or 'not re-armed'}"
+        ok = ok and (rearm < len(st) or bool(fault) or signame == "SIGKILL")
         return Outcome(
             f"exit {code}; 0 V at command age {age_ms:.1f} ms, held until {again} "
             f"({(rearm - trip) * 1e-3:.2f} s), voltages finite and within 6 V",

@@ -13,6 +13,7 @@ is flushed, then destroyed.
 from __future__ import annotations
 
 import gc
+import os
 import sys
 import time
 import traceback
@@ -112,7 +113,10 @@ def run_nodes(node_factories: Sequence[Callable[[], Node]], args: Sequence[str] 
             stop = getattr(node, "stop", None)
             if callable(stop):
                 stop()
-        flush = ORPHAN_FLUSH_TIMEOUT if parent_died() else FLUSH_TIMEOUT
+        flush = FLUSH_TIMEOUT
+        if parent_died():  # nobody reads our output any more: a write would raise BrokenPipeError
+            flush = ORPHAN_FLUSH_TIMEOUT
+            sys.stdout = sys.stderr = open(os.devnull, "w")  # noqa: SIM115 - until the process ends
         end = time.monotonic() + flush  # one budget for all the nodes of the process
         for node in nodes:
             try:
@@ -124,4 +128,8 @@ def run_nodes(node_factories: Sequence[Callable[[], Node]], args: Sequence[str] 
                 print("warning: flushing the publishers interrupted by a second signal", file=sys.stderr)
             node.destroy_node()
         rclpy.try_shutdown()
+    if parent_died():
+        # orphaned: the nodes are stopped, flushed and destroyed; the interpreter's own teardown (DDS and
+        # module finalizers) took another 1.5 s here, beyond the second a node may outlive its launcher
+        os._exit(code)
     return code
