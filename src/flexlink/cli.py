@@ -178,7 +178,8 @@ def cmd_launch(args: argparse.Namespace) -> int:
         recorder = Recorder(args.record, {**GRAPH_TOPICS, **SYSTEM_TOPICS}, compress=args.compress, gate=True)
     try:
         observers = int(monitor is not None) + int(recorder is not None)
-        with Launch(graph, mode, args.duration, observers=observers, layout=args.layout) as launch:
+        only = [n for n in (args.only or "").split(",") if n]
+        with Launch(graph, mode, args.duration, observers=observers, layout=args.layout, only=only) as launch:
             result = launch.wait(timeout=args.timeout)
         if recorder is not None:
             _close_recording(recorder)
@@ -370,6 +371,12 @@ def build_parser() -> argparse.ArgumentParser:
         choices=LAYOUTS,
         default="graph",
         help="graph: the graph file's containers (default); processes: one process per node",
+    )
+    p.add_argument(
+        "--only",
+        metavar="NODES",
+        help="start only these nodes (comma-separated), the others running on another host on the same "
+        "ROS_DOMAIN_ID: the rig PC --only hardware_bridge, the control PC --only eso,controller,trajectory",
     )
     p.set_defaults(func=cmd_launch)
 

@@ -925,6 +925,31 @@ def _disk_full() -> Outcome:
         mount.rmdir()
 
 
+# --- two hosts ------------------------------------------------------------------------------------------
+@case(
+    "link",
+    "rig and control on two hosts (network namespaces, veth): the link cut for 2 s, then restored",
+    "0 V within command_timeout + 2 samples, latched while the link is down; re-armed after the restore",
+)
+def _two_hosts() -> Outcome:
+    test = ROOT / "tests" / "ros" / "test_two_hosts.py"
+    done = subprocess.run(
+        [sys.executable, "-m", "pytest", "-q", "-s", "-p", "no:cacheprovider", str(test)],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        cwd=ROOT,
+    )
+    lines = [
+        line
+        for line in done.stdout.splitlines()
+        if "0 V at" in line or "passed" in line or "skipped" in line or "failed" in line
+    ]
+    return Outcome(
+        "; ".join(lines) or done.stdout[-300:], done.returncode == 0 and "skipped" not in done.stdout
+    )
+
+
 # --- the report -----------------------------------------------------------------------------------------
 def run_cases(cases: list[Case]) -> list[tuple[Case, Outcome, float]]:
     results = []

@@ -280,9 +280,16 @@ class Launch:
         extra_ros_args: Sequence[str] = (),
         out: TextIO = sys.stdout,
         layout: str = "graph",
+        only: Sequence[str] = (),
     ) -> None:
         if layout not in LAYOUTS:
             raise ParameterError(f"layout: {layout!r} is not one of {', '.join(LAYOUTS)}")
+        names = [n.name for n in graph.nodes]
+        unknown = [n for n in only if n not in names]
+        if unknown:
+            raise ParameterError(f"only: {', '.join(unknown)} not in graph {graph.source.stem} "
+                                 f"(its nodes: {', '.join(names)})")
+        self.only = tuple(only)  # the nodes this host runs (empty: all); the others run elsewhere
         self.graph = graph
         self.mode = mode
         self.layout = layout
@@ -306,6 +313,8 @@ class Launch:
         """Process name -> the nodes it runs, in graph order (a container, or a node alone)."""
         out: dict[str, list[NodeSpec]] = {}
         for n in self.graph.nodes:
+            if self.only and n.name not in self.only:
+                continue
             out.setdefault(n.container if n.container and self.layout == "graph" else n.name, []).append(n)
         return {name: tuple(specs) for name, specs in out.items()}
 
@@ -336,14 +345,16 @@ class Launch:
                                             self._lock)
 
     def wait(self, timeout: float | None = None, poll: float = 0.05) -> LaunchResult:
-        """Until the plant exits 0 (success), any node dies (failure) or ``timeout`` s pass (failure)."""
+        """Until the plant exits 0 (success), any node dies (failure) or ``timeout`` s pass (failure). Without
+        the plant (``only`` leaves it to another host) a node's clean exit ends the run too."""
         deadline = None if timeout is None else time.monotonic() + timeout
         while True:
             for name, proc in self.processes.items():
                 code = proc.popen.poll()
                 if code is None:
                     continue
-                if self.graph.plant in proc.members and code == 0:
+                if code == 0 and (self.graph.plant in proc.members
+                                  or (self.only and self.graph.plant not in self.only)):
                     return LaunchResult(0, exit_codes=self._codes())
                 proc.join_output()
                 tail = "\n".join(f"    {line}" for line in proc.tail) or "    (no output)"
