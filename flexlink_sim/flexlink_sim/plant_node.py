@@ -31,6 +31,7 @@ and its timers use the steady clock, so ``use_sim_time`` only changes the stamps
 from __future__ import annotations
 
 import array
+import dataclasses
 import json
 import math
 import sys
@@ -57,7 +58,7 @@ from flexlink.ros.executor import newest_only
 from flexlink.ros.node_main import run_node
 from flexlink.ros.params import declare_specs
 from flexlink.ros.qos import CLOCK_QOS, CONTROL_QOS, INPUT_QOS, SUMMARY_QOS
-from flexlink.rt import RT_PARAMS, PeriodicLoop, RealtimeSettings, problems_message
+from flexlink.rt import RT_PARAMS, PeriodicLoop, RealtimeSettings, apply_realtime, problems_message
 from flexlink.sim import SIM_PARAMS, hub_measurement
 from flexlink_msgs.msg import ControllerStatus
 
@@ -147,6 +148,14 @@ class PlantNode(Node):
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._watchdog = self.create_timer(0.1, self._watch, clock=steady)
         self._rt = RealtimeSettings.of(p)  # refuses a bad cpu_affinity at start-up
+        if self._rt.lock_memory and p["mode"] == "realtime":
+            # mlockall is process-wide and its first call takes ~0.1 s (every page of the interpreter):
+            # at start-up, not in the loop thread when time starts (a 0.15 s gap after the first sample,
+            # which the observer refused as beyond max_gap)
+            problems = apply_realtime(RealtimeSettings(lock_memory=True))
+            if problems:
+                self.get_logger().warning(problems_message(problems))
+            self._rt = dataclasses.replace(self._rt, lock_memory=False)
         self._loop: PeriodicLoop | None = None
         self._lock = threading.RLock()  # one period's integration vs a payload change or a command
         self.done = Future()
