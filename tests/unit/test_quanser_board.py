@@ -59,6 +59,19 @@ class FakeRig:
         return [float(args[2][0]) for name, args in self.calls if name == "write_analog"]
 
 
+# hil.h: "When the watchdog timer expires, it prevents further access to the hardware ... the
+# hil_watchdog_clear function must be called": what an expired card still answers
+WHILE_EXPIRED = {"watchdog_is_expired", "watchdog_clear", "watchdog_reload", "watchdog_stop", "task_stop",
+                 "task_delete", "close"}
+EXPIRED_ACCESS = -431  # the fake's error for any other access to an expired card
+
+
+def channels_ok(channels: Any, num_channels: int) -> None:
+    """The wrapper hands channel arrays to C as t_uint32[] with their length passed separately."""
+    assert isinstance(channels, np.ndarray) and channels.dtype == np.uint32, channels
+    assert num_channels == len(channels), (num_channels, channels)
+
+
 def fake_module(rig: FakeRig) -> types.ModuleType:
     class FakeHIL:
         def _call(self, name: str, *args: Any) -> None:
@@ -67,6 +80,8 @@ def fake_module(rig: FakeRig) -> types.ModuleType:
             codes = rig.fail.get(name)
             if codes:
                 raise FakeHILError(codes.pop(0))
+            if rig.expired and name not in WHILE_EXPIRED:
+                raise FakeHILError(EXPIRED_ACCESS)
 
         def open(self, card_type: str, card_identifier: str) -> None:
             self._call("open", card_type, card_identifier)
@@ -75,9 +90,36 @@ def fake_module(rig: FakeRig) -> types.ModuleType:
             self._call("close")
 
         def write_analog(self, channels: np.ndarray, num_channels: int, buffer: np.ndarray) -> None:
+            channels_ok(channels, num_channels)
+            assert buffer.dtype == np.float64 and len(buffer) == num_channels
             self._call("write_analog", channels, num_channels, buffer)
 
+        def set_analog_input_ranges(self, channels: np.ndarray, num_channels: int, minima: np.ndarray,
+                                    maxima: np.ndarray) -> None:
+            channels_ok(channels, num_channels)
+            assert minima.dtype == maxima.dtype == np.float64 and (minima < maxima).all()  # t_double[]
+            self._call("set_analog_input_ranges", channels, num_channels, minima, maxima)
+
+        def set_analog_output_ranges(self, channels: np.ndarray, num_channels: int, minima: np.ndarray,
+                                     maxima: np.ndarray) -> None:
+            channels_ok(channels, num_channels)
+            assert minima.dtype == maxima.dtype == np.float64 and (minima < maxima).all()
+            self._call("set_analog_output_ranges", channels, num_channels, minima, maxima)
+
+        def set_encoder_quadrature_mode(self, channels: np.ndarray, num_channels: int,
+                                        modes: np.ndarray) -> None:
+            channels_ok(channels, num_channels)
+            assert modes.dtype == np.int32 and len(modes) == num_channels  # t_encoder_quadrature_mode[]
+            self._call("set_encoder_quadrature_mode", channels, num_channels, modes)
+
+        def watchdog_set_digital_expiration_state(self, channels: np.ndarray, num_channels: int,
+                                                  states: np.ndarray) -> None:
+            channels_ok(channels, num_channels)
+            assert states.dtype == np.int32 and len(states) == num_channels  # t_digital_state[]
+            self._call("watchdog_set_digital_expiration_state", channels, num_channels, states)
+
         def set_encoder_counts(self, channels: np.ndarray, num_channels: int, buffer: np.ndarray) -> None:
+            channels_ok(channels, num_channels)
             self._call("set_encoder_counts", channels, num_channels, buffer)
 
         def watchdog_set_analog_expiration_state(
@@ -86,6 +128,10 @@ def fake_module(rig: FakeRig) -> types.ModuleType:
             self._call("watchdog_set_analog_expiration_state", channels, num_channels, voltages)
 
         def watchdog_start(self, timeout: float) -> None:
+            # hil.h: "only be called after the expiration states have been configured" (both, on a Q8)
+            names = rig.names()
+            assert "watchdog_set_analog_expiration_state" in names
+            assert "watchdog_set_digital_expiration_state" in names
             self._call("watchdog_start", timeout)
 
         def watchdog_reload(self) -> bool:
@@ -103,8 +149,20 @@ def fake_module(rig: FakeRig) -> types.ModuleType:
         def watchdog_stop(self) -> None:
             self._call("watchdog_stop")
 
-        def task_create_reader(self, *args: Any) -> str:
-            self._call("task_create_reader", *args)
+        def task_create_reader(self, samples_in_buffer: int, analog: Any, num_analog: int, encoder: Any,
+                               num_encoder: int, digital: Any, num_digital: int, other: Any,
+                               num_other: int) -> str:
+            # hil_task_create_reader's order: buffer size, then (channels, count) for analog, encoder,
+            # digital and other inputs
+            assert isinstance(samples_in_buffer, int) and samples_in_buffer >= 1
+            for channels, count in ((analog, num_analog), (encoder, num_encoder), (digital, num_digital),
+                                    (other, num_other)):
+                if channels is None:
+                    assert count == 0
+                else:
+                    channels_ok(channels, count)
+            self._call("task_create_reader", samples_in_buffer, analog, num_analog, encoder, num_encoder,
+                       digital, num_digital, other, num_other)
             return "task"
 
         def task_set_buffer_overflow_mode(self, task: str, mode: int) -> None:
@@ -199,15 +257,27 @@ def test_constructor_rejects_bad_arguments_naming_them(kwargs: dict[str, Any], n
 def test_start_zeroes_and_sets_the_expiry_state_before_arming_the_watchdog_and_the_clock(rig: FakeRig):
     started(card_id="1", period=2e-3, encoder_channel=1, gauge_channel=2, motor_channel=3, watchdog=0.05)
     names = rig.names()
-    assert names[:2] == ["open", "write_analog"]
+    assert names[:3] == ["open", "set_analog_output_ranges", "write_analog"]  # the range, then 0 V
     assert rig.calls[0][1] == ("q8_usb", "1")
-    channels, count, volts = rig.calls[1][1]
+    channels, count, volts = rig.calls[2][1]
     assert channels.dtype == np.uint32 and list(channels) == [3] and count == 1
     assert volts.dtype == np.float64 and list(volts) == [0.0]
     expiry = names.index("watchdog_set_analog_expiration_state")
-    assert 1 < expiry < names.index("watchdog_start") < names.index("task_start")
+    assert 2 < expiry < names.index("watchdog_start") < names.index("task_start")
     channels, _, voltages = rig.calls[expiry][1]
     assert list(channels) == [3] and list(voltages) == [0.0]
+    # a Q8's digital outputs go tristate with the analog ones (hil.h), every line of the Q8-USB
+    digital = names.index("watchdog_set_digital_expiration_state")
+    assert digital < names.index("watchdog_start")
+    channels, count, states = rig.calls[digital][1]
+    assert list(channels) == list(range(8)) and count == 8 and list(states) == [2] * 8  # TRISTATE
+    # set, not left at the card's defaults: 4X quadrature, +-10 V in and out
+    channels, _, modes = rig.calls[names.index("set_encoder_quadrature_mode")][1]
+    assert list(channels) == [1] and list(modes) == [4]  # ENCODER_QUADRATURE_4X
+    for name, channel in (("set_analog_input_ranges", 2), ("set_analog_output_ranges", 3)):
+        channels, _, low, high = rig.calls[names.index(name)][1]
+        assert list(channels) == [channel] and list(low) == [-10.0] and list(high) == [10.0]
+    assert names.index("set_encoder_quadrature_mode") < names.index("task_start")
     channels, _, counts = rig.calls[names.index("set_encoder_counts")][1]
     assert list(channels) == [1] and counts.dtype == np.int32 and list(counts) == [0]
     reader = rig.calls[names.index("task_create_reader")][1]
@@ -275,7 +345,10 @@ def test_a_write_after_the_watchdog_expired_keeps_0_v_until_a_read_reported_it(r
     assert board.write(5.0) == 0.0
     assert rig.outputs()[-1] == pytest.approx(2.0, abs=1e-3)  # nothing written: the card holds its 0 V
     rig.clock(counts=0, volts=0.0)
-    assert board.read().watchdog_expired and rig.names()[-1] == "watchdog_clear"
+    before = len(rig.calls)
+    assert board.read().watchdog_expired
+    read = rig.names()[before:]  # cleared before the task is read: an expired card refuses access
+    assert read.index("watchdog_clear") < read.index("task_read")
     assert board.write(5.0) == rig.outputs()[-1] == pytest.approx(5.0, abs=1e-3)
     rig.clock(counts=0, volts=0.0)
     assert not board.read().watchdog_expired

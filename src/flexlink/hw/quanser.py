@@ -15,6 +15,22 @@ Once it has expired the card holds 0 V and refuses output until ``watchdog_clear
 the output alone and returns 0.0, and the next :meth:`~QuanserBoard.read` reports ``watchdog_expired`` and
 clears the card. Output resumes only with the bridge's next ``write()`` after that read, so resuming is the
 bridge's decision (its supervisor sees the flag first), never the card's.
+
+Checked call by call against Quanser's HIL C header (hil.h, whose comments the Python wrapper's docstrings
+repeat; issue 10):
+- hil_watchdog_set_analog_expiration_state: "The Q8-series cards may be configured to reset the analog
+  outputs to 0V. In this case, the digital outputs must also be configured to go tristate", and
+  hil_watchdog_start "should only be called after the expiration states have been configured": both are set,
+  every digital channel of the card (``digital_channels``, the Q8-USB's eight by default) to tristate, before
+  the watchdog starts.
+- hil_watchdog_clear: "When the watchdog timer expires, it prevents further access to the hardware ... In
+  order to clear this 'protected' state and allow access to the hardware again, the hil_watchdog_clear
+  function must be called": :meth:`read` asks ``watchdog_is_expired`` and clears *before* ``task_read``.
+- The encoder's quadrature mode (4X: ENCODER_QUADRATURE_4X = 4, the SRV02's 4096 counts per revolution from
+  its 1024-line encoder) and the analog input and output ranges (+-10 V, the Q8-USB's and the amplifier's)
+  are set explicitly, as QUARC's HIL Initialize block does, rather than left at the card's power-on defaults.
+- One overflow of the one-sample buffer in overwrite mode is one sample the card overwrote unread
+  (hil_task_set_buffer_overflow_mode, OVERWRITE_ON_OVERFLOW): the count of lost samples, not a fault.
 """
 
 from __future__ import annotations
@@ -33,6 +49,10 @@ _INFINITE_SAMPLES = 0x7FFFFFFF
 _OVERWRITE_ON_OVERFLOW = 1
 # One sample in the task buffer: with overwriting, a late reader gets the newest sample, never a stale one.
 _SAMPLES_IN_BUFFER = 1
+_QUADRATURE_4X = 4  # ENCODER_QUADRATURE_4X (t_encoder_quadrature_mode, hil.h)
+_TRISTATE = 2  # DIGITAL_STATE_TRISTATE (t_digital_state, hil.h)
+_RANGE_V = 10.0  # +-10 V: the gauge input and the motor output (Q8-USB and the SRV02's amplifier input)
+_Q8_USB_DIGITAL = tuple(range(8))  # the Q8-USB's digital I/O lines
 
 # quanser_errors.h codes (HILError.error_code is their negative) grouped by what the user should check.
 _HINTS: tuple[tuple[frozenset[int], str], ...] = (
@@ -75,6 +95,7 @@ class QuanserBoard:
         gauge_channel: int = 0,
         motor_channel: int = 0,
         watchdog: float = 0.1,
+        digital_channels: tuple[int, ...] = _Q8_USB_DIGITAL,
     ) -> None:
         if not card_type:
             raise ParameterError("card_type must name a HIL card type (e.g. 'q8_usb'), got an empty string")
@@ -87,6 +108,8 @@ class QuanserBoard:
         ):
             if channel < 0:
                 raise ParameterError(f"{name} must be >= 0, got {channel}")
+        if any(c < 0 for c in digital_channels):
+            raise ParameterError(f"digital_channels must be >= 0, got {list(digital_channels)}")
         if not watchdog > period:
             raise ParameterError(
                 f"watchdog must exceed period ({period} s) or it expires between two writes, got {watchdog} s"
@@ -99,6 +122,7 @@ class QuanserBoard:
         self._encoder_ch = np.array([encoder_channel], dtype=np.uint32)
         self._gauge_ch = np.array([gauge_channel], dtype=np.uint32)
         self._motor_ch = np.array([motor_channel], dtype=np.uint32)
+        self._digital_ch = np.array(digital_channels, dtype=np.uint32)
         self._gauge_buf = np.zeros(1, dtype=np.float64)
         self._counts_buf = np.zeros(1, dtype=np.int32)
         self._out_buf = np.zeros(1, dtype=np.float64)
@@ -128,11 +152,22 @@ class QuanserBoard:
             card = hardware.HIL()
             card.open(self.card_type, self.card_id)
             self._card = card
+            operation = f"set the motor output range (+-{_RANGE_V:g} V)"
+            card.set_analog_output_ranges(self._motor_ch, 1, np.array([-_RANGE_V]), np.array([_RANGE_V]))
             operation = "write 0 V to the motor output"
             self._write_out(0.0)
-            # Expiration state before watchdog_start, as the HIL documentation requires.
+            operation = f"set the gauge input range (+-{_RANGE_V:g} V)"
+            card.set_analog_input_ranges(self._gauge_ch, 1, np.array([-_RANGE_V]), np.array([_RANGE_V]))
+            operation = "set the encoder to 4X quadrature"
+            card.set_encoder_quadrature_mode(self._encoder_ch, 1, np.array([_QUADRATURE_4X], dtype=np.int32))
+            # Expiration states before watchdog_start, both of them on a Q8 (hil.h; module docstring).
             operation = "set the watchdog expiration state (0 V)"
             card.watchdog_set_analog_expiration_state(self._motor_ch, 1, np.zeros(1, dtype=np.float64))
+            if len(self._digital_ch):
+                operation = "set the watchdog expiration state of the digital outputs (tristate)"
+                n = len(self._digital_ch)
+                states = np.full(n, _TRISTATE, dtype=np.int32)
+                card.watchdog_set_digital_expiration_state(self._digital_ch, n, states)
             operation = "reset the encoder count"
             card.set_encoder_counts(self._encoder_ch, 1, np.zeros(1, dtype=np.int32))
             operation = "create the reader task"
@@ -157,11 +192,12 @@ class QuanserBoard:
     def read(self) -> BoardSample:
         card = self._started("read")
         try:
-            got = card.task_read(self._task, 1, self._gauge_buf, self._counts_buf, None, None)
-            overflows = card.task_get_buffer_overflows(self._task)
+            # an expired watchdog blocks every other access until cleared (hil_watchdog_clear): first
             expired = card.watchdog_is_expired() or self._expiry_seen
             if expired:
                 card.watchdog_clear()
+            got = card.task_read(self._task, 1, self._gauge_buf, self._counts_buf, None, None)
+            overflows = card.task_get_buffer_overflows(self._task)
         except self._hil_error as exc:
             raise self._error("read a sample", exc) from exc
         if got < 1:
