@@ -6,6 +6,7 @@ Benchmarks report; they never fail on a slow machine. Each comparison measures i
 from __future__ import annotations
 
 import json
+import math
 import os
 import subprocess
 import sys
@@ -249,6 +250,65 @@ def bench_analysis_10min() -> None:
     bench_analysis(emit)
 
 
+SOAK_S = 1800.0  # s: the soak's length (issue 10: 30 minutes)
+
+
+def bench_soak(seconds: float = SOAK_S) -> None:
+    """The shipped sim graph in real time for ``seconds`` with the recorder on: resident memory of each
+    process (sampled every 10 s: growth from the first minute to the end), the share of states answered
+    within one period per 5-minute window (the controller/status stamp's receive time at the recorder minus
+    the state's stamp: the plant's deadline seen from the recorder, which adds its own delivery), and the
+    joint_states lost between the plant and the bag."""
+    import struct
+    import tempfile
+    import threading
+
+    import numpy as np
+
+    from flexlink.bag import read_mcap
+
+    with tempfile.TemporaryDirectory() as tmp:
+        bag = Path(tmp) / "soak"
+        run = Run("sim_robust_adrc", "--mode", "realtime", "--duration", f"{seconds:g}", "--record", str(bag))
+        rss: dict[str, list[tuple[float, float]]] = {}
+        stop = threading.Event()
+
+        def sample() -> None:
+            start = time.monotonic()
+            while not stop.wait(10.0):
+                for name, pid in run.children().items():
+                    try:
+                        kb = next(int(line.split()[1]) for line in open(f"/proc/{pid}/status")
+                                  if line.startswith("VmRSS:"))
+                    except (OSError, StopIteration):
+                        continue
+                    rss.setdefault(name, []).append((time.monotonic() - start, kb / 1024.0))
+
+        sampler = threading.Thread(target=sample, daemon=True)
+        sampler.start()
+        code = run.wait("loop closed: time starts", timeout=seconds + 600)
+        stop.set()
+        summary = run.summary("plant")
+        states, answered = {}, {}
+        for topic, _, log_ns, data in read_mcap(next(bag.glob("*.mcap"))):
+            if topic in ("/joint_states", "/controller/status"):
+                sec, nsec = struct.unpack_from("<iI", data, 4)  # header.stamp after the CDR header
+                (states if topic == "/joint_states" else answered)[sec * 10**9 + nsec] = log_ns
+    stamps = np.array(sorted(states))
+    t = (stamps - stamps[0]) * 1e-9
+    late = np.array([answered.get(k, math.inf) - k for k in stamps]) * 1e-6  # ms
+    windows = [float(np.mean(late[(t >= a) & (t < a + 300.0)] <= 1.0)) for a in np.arange(0.0, t[-1], 300.0)]
+    growth = {name: round(v[-1][1] - next((m for s, m in v if s >= 60.0), v[0][1]), 1)
+              for name, v in rss.items() if v}
+    emit("soak_memory_growth_mb", max(growth.values()) if growth else None, "MB", goal="<= 5 per process",
+         per_process=json.dumps(growth), seconds=seconds, completed=code == 0)
+    emit("soak_answered_within_1ms", min(windows) if windows else None, "fraction", goal="steady",
+         per_5_min=json.dumps([round(w, 4) for w in windows]),
+         deadline_hit_rate=1.0 - summary["deadline_misses"] / summary["steps"])
+    emit("soak_lost_joint_states", summary["samples"] - len(states), "messages", goal="0",
+         published=summary["samples"], recorded=len(states))
+
+
 BENCHMARKS = {
     "batch_sim": bench_batch_sim,
     "step_cost": bench_step_cost,
@@ -257,6 +317,7 @@ BENCHMARKS = {
     "virtual_rig": bench_virtual_rig,
     "long_runs": bench_long_runs,
     "analysis": bench_analysis_10min,
+    "soak": bench_soak,
 }
 
 
