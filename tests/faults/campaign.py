@@ -135,6 +135,19 @@ def flexlink(
     )
 
 
+@contextmanager
+def recorded(graph: str, *args: str) -> Iterator[tuple[dict[str, str], Graph, Path]]:
+    """(env, run, bag): `flexlink launch graph *args --record bag` on a domain of its own; on leaving,
+    whatever is left on the domain is killed, then the bag's directory removed."""
+    with domain() as env, tempfile.TemporaryDirectory() as tmp:
+        bag = Path(tmp) / "bag"
+        g = Graph(env, graph, *args, "--record", str(bag))
+        try:
+            yield env, g, bag
+        finally:
+            kill_domain(env["ROS_DOMAIN_ID"])
+
+
 class Graph:
     """A `flexlink launch` run (graphrun.Run) whose output is read until a line, then to its end, with a
     deadline after which the whole domain is killed."""
@@ -201,29 +214,13 @@ SIM_NODES = ("plant", "eso", "controller", "trajectory")
 
 
 def _kill_case(mode: str, layout: str, target: str) -> Outcome:
-    with domain() as env, tempfile.TemporaryDirectory() as tmp:
-        bag = Path(tmp) / "bag"
-        g = Graph(
-            env,
-            "sim_robust_adrc",
-            "--mode",
-            mode,
-            "--layout",
-            layout,
-            "--duration",
-            "60",
-            "--record",
-            str(bag),
-        )
-        try:
-            g.until("time starts")
-            time.sleep(2.0)  # the fault's schedule: into the move
-            os.kill(g.pid("plant" if target == "sim" else target), signal.SIGKILL)  # sim: the container
-            start = time.monotonic()
-            code = g.finish()
-            stopped = time.monotonic() - start
-        finally:
-            kill_domain(env["ROS_DOMAIN_ID"])
+    with recorded("sim_robust_adrc", "--mode", mode, "--layout", layout, "--duration", "60") as (env, g, bag):
+        g.until("time starts")
+        time.sleep(2.0)  # the fault's schedule: into the move
+        os.kill(g.pid("plant" if target == "sim" else target), signal.SIGKILL)  # sim: the container
+        start = time.monotonic()
+        code = g.finish()
+        stopped = time.monotonic() - start
         left, _ = wait_gone(env["ROS_DOMAIN_ID"], 10.0)
         readable, _ = bag_readable(bag)
         named = f"'{target}'" in g.output and "died" in g.output
@@ -251,30 +248,18 @@ for _mode in ("lockstep", "realtime"):
 
 
 def _stop_case(mode: str, target: str, seconds: float) -> Outcome:
-    with domain() as env, tempfile.TemporaryDirectory() as tmp:
-        bag = Path(tmp) / "bag"
-        g = Graph(
-            env,
-            "sim_robust_adrc",
-            "--mode",
-            mode,
-            "--layout",
-            "processes",
-            "--duration",
-            "30",
-            "--record",
-            str(bag),
-        )
-        try:
-            g.until("time starts")
-            time.sleep(2.0)
-            pid = g.pid(target)
-            os.kill(pid, signal.SIGSTOP)
-            time.sleep(seconds)  # the fault: stopped this long
-            os.kill(pid, signal.SIGCONT)
-            code = g.finish()
-        finally:
-            kill_domain(env["ROS_DOMAIN_ID"])
+    with recorded("sim_robust_adrc", "--mode", mode, "--layout", "processes", "--duration", "30") as (
+        env,
+        g,
+        bag,
+    ):
+        g.until("time starts")
+        time.sleep(2.0)
+        pid = g.pid(target)
+        os.kill(pid, signal.SIGSTOP)
+        time.sleep(seconds)  # the fault: stopped this long
+        os.kill(pid, signal.SIGCONT)
+        code = g.finish()
         summary = g.run.summary("plant")
         tau = torques(bag)
         from flexlink.analysis.load import load_run
@@ -313,30 +298,22 @@ for _mode, _expect in (
 
 def _rig_case(signame: str, seconds: float) -> Outcome:
     """The virtual rig's control container SIGKILLed or SIGSTOPped: the bridge's watchdog."""
-    with domain() as env, tempfile.TemporaryDirectory() as tmp:
-        bag = Path(tmp) / "bag"
-        g = Graph(
-            env,
-            "virtual_robust_adrc",
-            "--duration",
-            "12" if signame == "SIGSTOP" else "60",
-            "--record",
-            str(bag),
-        )
-        try:
-            g.until("armed")
-            time.sleep(4.0)  # into the move (t0 = 3 s)
-            pid = g.pid("controller")
-            faulted_at = time.time_ns()  # the statuses' stamps are system time
-            if signame == "SIGKILL":
-                os.kill(pid, signal.SIGKILL)
-            else:
-                os.kill(pid, signal.SIGSTOP)
-                time.sleep(seconds)
-                os.kill(pid, signal.SIGCONT)
-            code = g.finish()
-        finally:
-            kill_domain(env["ROS_DOMAIN_ID"])
+    with recorded("virtual_robust_adrc", "--duration", "12" if signame == "SIGSTOP" else "60") as (
+        env,
+        g,
+        bag,
+    ):
+        g.until("armed")
+        time.sleep(4.0)  # into the move (t0 = 3 s)
+        pid = g.pid("controller")
+        faulted_at = time.time_ns()  # the statuses' stamps are system time
+        if signame == "SIGKILL":
+            os.kill(pid, signal.SIGKILL)
+        else:
+            os.kill(pid, signal.SIGSTOP)
+            time.sleep(seconds)
+            os.kill(pid, signal.SIGCONT)
+        code = g.finish()
         st = bridge_statuses(bag)
         stamp = [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in st]
         trip = next(
@@ -377,18 +354,13 @@ for _t in (0.05, 0.5, 5.0):
 
 
 def _launcher_kill(graph: str, marker: str) -> Outcome:
-    with domain() as env, tempfile.TemporaryDirectory() as tmp:
-        bag = Path(tmp) / "bag"
-        g = Graph(env, graph, "--mode", "realtime", "--record", str(bag))
-        try:
-            g.until(marker)
-            time.sleep(2.0)
-            os.kill(g.run.popen.pid, signal.SIGKILL)
-            left, waited = wait_gone(env["ROS_DOMAIN_ID"], 10.0)
-        finally:
-            kill_domain(env["ROS_DOMAIN_ID"])
+    with recorded(graph, "--mode", "realtime") as (env, g, bag):
+        g.until(marker)
+        time.sleep(2.0)
+        os.kill(g.run.popen.pid, signal.SIGKILL)
+        left, waited = wait_gone(env["ROS_DOMAIN_ID"], 10.0)
         info = flexlink("bag", "info", str(bag))
-        recovered = Path(tmp) / "recovered"
+        recovered = bag.parent / "recovered"
         rec = flexlink("bag", "info", str(bag), "--recover", str(recovered))
         readable, _ = bag_readable(recovered)
         ok = not left and waited <= 1.0 and readable and "Traceback" not in info.stderr + rec.stderr
@@ -419,18 +391,13 @@ case(
     "the control loop does not notice (its nodes do not wait for the recorder); the bag closes normally",
 )
 def _recorder_stall() -> Outcome:
-    with domain() as env, tempfile.TemporaryDirectory() as tmp:
-        bag = Path(tmp) / "bag"
-        g = Graph(env, "sim_robust_adrc", "--mode", "realtime", "--duration", "15", "--record", str(bag))
-        try:
-            g.until("time starts")
-            time.sleep(2.0)
-            os.kill(g.run.popen.pid, signal.SIGSTOP)
-            time.sleep(5.0)
-            os.kill(g.run.popen.pid, signal.SIGCONT)
-            code = g.finish()
-        finally:
-            kill_domain(env["ROS_DOMAIN_ID"])
+    with recorded("sim_robust_adrc", "--mode", "realtime", "--duration", "15") as (env, g, bag):
+        g.until("time starts")
+        time.sleep(2.0)
+        os.kill(g.run.popen.pid, signal.SIGSTOP)
+        time.sleep(5.0)
+        os.kill(g.run.popen.pid, signal.SIGCONT)
+        code = g.finish()
         summary = g.run.summary("plant")
         readable, text = bag_readable(bag)
         hit = 1.0 - summary["deadline_misses"] / summary["steps"]
@@ -539,16 +506,11 @@ HOSTILE = {
 
 def _hostile_case(topic: str) -> Outcome:
     make, _ = HOSTILE[topic]
-    with domain() as env, tempfile.TemporaryDirectory() as tmp:
-        bag = Path(tmp) / "bag"
-        g = Graph(env, "sim_robust_adrc", "--mode", "realtime", "--duration", "10", "--record", str(bag))
-        try:
-            g.until("time starts")
-            time.sleep(1.0)
-            sent = _hostile(env, topic, make(), seconds=3.0, rate=10_000.0)
-            code = g.finish()
-        finally:
-            kill_domain(env["ROS_DOMAIN_ID"])
+    with recorded("sim_robust_adrc", "--mode", "realtime", "--duration", "10") as (env, g, bag):
+        g.until("time starts")
+        time.sleep(1.0)
+        sent = _hostile(env, topic, make(), seconds=3.0, rate=10_000.0)
+        code = g.finish()
         summary = g.run.summary("plant")
         from flexlink.analysis.load import load_run
 
@@ -591,16 +553,11 @@ for _topic, (_, _what) in HOSTILE.items():
     injected=6,
 )
 def _rig_hostile() -> Outcome:
-    with domain() as env, tempfile.TemporaryDirectory() as tmp:
-        bag = Path(tmp) / "bag"
-        g = Graph(env, "virtual_robust_adrc", "--duration", "10", "--record", str(bag))
-        try:
-            g.until("armed")
-            time.sleep(1.0)
-            sent = _hostile(env, "torque_command", _float_garbage(), seconds=3.0, rate=10_000.0)
-            code = g.finish()
-        finally:
-            kill_domain(env["ROS_DOMAIN_ID"])
+    with recorded("virtual_robust_adrc", "--duration", "10") as (env, g, bag):
+        g.until("armed")
+        time.sleep(1.0)
+        sent = _hostile(env, "torque_command", _float_garbage(), seconds=3.0, rate=10_000.0)
+        code = g.finish()
         volts = [m.voltage_applied for m in bridge_statuses(bag)]
         ok = code == 0 and finite_bounded(volts, 6.0)
         return Outcome(
