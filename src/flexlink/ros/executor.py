@@ -67,7 +67,8 @@ EVENT_POLL = 0.1  # s between polls of the QoS event handlers
 
 def newest_only(subscription: Subscription) -> Subscription:
     """Mark ``subscription`` so that :class:`LeanExecutor` hands its callback only the newest queued message
-    (the skipped ones are counted on the executor). Other executors ignore the mark."""
+    (the skipped ones are counted on the executor). Mark it as it is created: the executor reads the mark
+    when it builds its wait set (creating the subscription makes it rebuild). Other executors ignore it."""
     subscription._flexlink_newest = True  # type: ignore[attr-defined]
     return subscription
 
@@ -90,7 +91,7 @@ class _WaitSet:
     adds: list = field(default_factory=list)  # (bound add method, handle) re-added on each wake
     waitables: list = field(default_factory=list)  # (waitable, node) waited on
     event_handlers: list = field(default_factory=list)  # (event handler, node) polled
-    subscriptions: dict = field(default_factory=dict)  # pointer -> (subscription, node)
+    subscriptions: dict = field(default_factory=dict)  # pointer -> (subscription, node, newest_only)
     timers: dict = field(default_factory=dict)
     services: dict = field(default_factory=dict)
     clients: dict = field(default_factory=dict)
@@ -159,7 +160,10 @@ class LeanExecutor(Executor):
         def hold(kind: str, entity: Any, node: Node | None) -> None:
             handle = entity.handle
             stack.enter_context(handle)
-            maps[kind][handle.pointer] = (entity, node)
+            # subscriptions carry their newest_only mark, read once here rather than per message
+            maps[kind][handle.pointer] = (
+                (entity, node, getattr(entity, "_flexlink_newest", False)) if kind == "subscription"
+                else (entity, node))
             ws_adds.append((f"add_{'guard_condition' if kind == 'guard' else kind}", handle))
             counts[kind] += 1
 
@@ -278,7 +282,7 @@ class LeanExecutor(Executor):
                 timer.handle.call_timer()
                 self._guarded(node, "timer", timer.callback)
         for pointer in handle.get_ready_entities("subscription"):
-            sub, node = ws.subscriptions[pointer]
+            sub, node, newest = ws.subscriptions[pointer]
             if not self._live(sub, node, "subscriptions"):
                 continue
             # one message per wake, as rclpy's executors: a subscription with more queued is ready again
@@ -287,7 +291,7 @@ class LeanExecutor(Executor):
             taken = sub.handle.take_message(sub.msg_type, sub.raw)
             if taken is None:
                 continue
-            if getattr(sub, "_flexlink_newest", False):
+            if newest:
                 while (newer := sub.handle.take_message(sub.msg_type, sub.raw)) is not None:
                     taken = newer
                     self.skipped += 1
