@@ -13,6 +13,7 @@ import rclpy
 from harness import Proc, flexlink_path
 from rclpy.context import Context
 from rclpy.node import Node
+from rclpy.serialization import serialize_message
 
 from flexlink.bag import GRAPH_TOPICS
 from flexlink.ros.monitor import RunMonitor
@@ -26,6 +27,7 @@ BURST_NODE = f"""
 import sys
 from pathlib import Path
 from rclpy.node import Node
+from rclpy.serialization import serialize_message
 from rclpy.task import Future
 from sensor_msgs.msg import JointState
 from flexlink.ros.node_main import run_node
@@ -151,3 +153,24 @@ def test_the_loss_report_counts_against_every_sample_seen_so_a_lost_joint_state_
     finally:
         recorder.close()
     assert recorder.loss_report() == [("/joint_states", 3, 5), ("/reference", 5, 5)]
+
+
+def test_the_loss_count_holds_a_bounded_window_of_stamps_on_a_long_run(probe, tmp_path):
+    # a 30-minute soak grew the recorder by 690 MB keeping every stamp: counts exact, the window bounded
+    from flexlink.ros.recorder import STAMP_WINDOW_MAX
+
+    recorder = Recorder(tmp_path / "bag", {t: GRAPH_TOPICS[t] for t in ("joint_states", "reference")})
+    try:
+        msgs = {t: message_class(GRAPH_TOPICS[t])() for t in ("joint_states", "reference")}
+        held = 0
+        for k in range(60_000):  # 60 s at 1 kHz into the callback; joint_states loses 1 in 100
+            for topic, msg in msgs.items():
+                if topic == "joint_states" and k % 100 == 7:
+                    continue
+                msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(k * 1_000_000, 10**9)
+                recorder._on_message(f"/{topic}", GRAPH_TOPICS[topic], serialize_message(msg))
+            held = max(held, len(recorder._recent))
+    finally:
+        recorder.close()
+    assert held <= STAMP_WINDOW_MAX + 1
+    assert recorder.loss_report() == [("/joint_states", 59_400, 60_000), ("/reference", 60_000, 60_000)]

@@ -81,6 +81,10 @@ def rosbag_qos(profile: QoSProfile) -> Qos:
     )
 
 
+STAMP_WINDOW_NS = 10 * 1_000_000_000  # a stamp arriving this long after a newer one counts again (late)
+STAMP_WINDOW_MAX = 20_000  # held stamps before a sweep: 10 s of a 1 kHz graph, about 2 MB
+
+
 class Recorder(ObserverNode):
     """Records ``topics`` ({name: type}, relative names resolve in ``namespace``) until :meth:`close`.
 
@@ -102,7 +106,14 @@ class Recorder(ObserverNode):
         self.path = Path(bag)
         self._writer = BagWriter(self.path, (), compress=compress)
         self._lock = threading.Lock()
-        self.stamps: dict[str, set[int]] = {}  # distinct sample stamps received, per resolved topic
+        # distinct sample stamps per stamped topic, in bounded memory: stamps within STAMP_WINDOW_NS of
+        # the newest are held (stamp -> bit mask of the topics that carried it); older ones are counted
+        # into the totals and dropped (sets of every stamp grew the recorder by 690 MB in a 30-minute soak)
+        self._recent: dict[int, int] = {}
+        self._newest = 0
+        self._distinct: dict[str, int] = {}  # per topic, stamps counted out of the window
+        self._samples = 0  # distinct stamps over all stamped topics, counted out of the window
+        self._bit: dict[str, int] = {}
         self._stamped: dict[str, bool] = {}
         self._subscriptions = {}
         held = {n: m for n, m in topics.items() if gate and graph_role(n) == "joint_states"}
@@ -117,7 +128,8 @@ class Recorder(ObserverNode):
 
     def _subscribe(self, name: str, msgtype: str) -> None:
         resolved = self.node.resolve_topic_name(name)
-        self.stamps[resolved] = set()
+        self._distinct[resolved] = 0
+        self._bit[resolved] = 1 << len(self._bit)
         self._stamped[resolved] = graph_role(resolved) in STAMPED  # decided once, not per message
         self._subscriptions[resolved] = self.node.create_subscription(
             message_class(msgtype),
@@ -137,7 +149,29 @@ class Recorder(ObserverNode):
             self._writer.write(topic, now, data)
             if self._stamped[topic]:
                 sec, nsec = _STAMP.unpack_from(data, 4)
-                self.stamps[topic].add(sec * 1_000_000_000 + nsec)
+                self._count_stamp(topic, sec * 1_000_000_000 + nsec)
+
+    def _count_stamp(self, topic: str, ns: int) -> None:
+        self._recent[ns] = self._recent.get(ns, 0) | self._bit[topic]
+        if ns > self._newest:
+            self._newest = ns
+            if len(self._recent) > STAMP_WINDOW_MAX:  # rarely: sweep what left the window
+                self._flush_stamps(self._newest - STAMP_WINDOW_NS)
+
+    def _flush_stamps(self, before: int) -> None:
+        old = [k for k in self._recent if k < before]
+        for k in old:
+            mask = self._recent.pop(k)
+            self._samples += 1
+            for t, bit in self._bit.items():
+                if mask & bit:
+                    self._distinct[t] += 1
+
+    def stamp_counts(self) -> tuple[dict[str, int], int]:
+        """(distinct stamps per stamped topic, distinct stamps over them all) received so far."""
+        with self._lock:
+            self._flush_stamps(self._newest + 1)
+            return {t: n for t, n in self._distinct.items() if self._stamped[t]}, self._samples
 
     def _describe(self, topic: str, msgtype: str) -> Topic:
         infos = self.node.get_publishers_info_by_topic(topic)
@@ -172,17 +206,14 @@ class Recorder(ObserverNode):
         """(topic, received, expected or None) per topic, as the module docstring explains: stamped topics
         count distinct stamps against every sample stamp seen on any stamped topic, torque_command counts
         messages against the controller/status stamps."""
-        samples: set[int] = set()
-        for topic, stamps in self.stamps.items():
-            if self._stamped[topic]:
-                samples |= stamps
-        status = next((s for t, s in self.stamps.items() if graph_role(t) == "controller/status"), None)
+        distinct, samples = self.stamp_counts()
+        status = next((n for t, n in distinct.items() if graph_role(t) == "controller/status"), None)
         rows: list[tuple[str, int, int | None]] = []
-        for topic, stamps in sorted(self.stamps.items()):
-            if self._stamped[topic] and stamps:
-                rows.append((topic, len(stamps), len(samples)))
+        for topic in sorted(self._distinct):
+            if distinct.get(topic):
+                rows.append((topic, distinct[topic], samples))
             elif graph_role(topic) == "torque_command":
-                rows.append((topic, self.received(topic), len(status) if status is not None else None))
+                rows.append((topic, self.received(topic), status))
             else:
                 rows.append((topic, self.received(topic), None))
         return rows
