@@ -37,6 +37,8 @@ FLEXLINK = str(Path(sys.executable).with_name("flexlink"))
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"  # this process's own nodes (hostile, storm)
 ROOT = Path(__file__).resolve().parents[2]
 RUN_TIMEOUT = 180.0  # s: a graph run that has not ended by then is killed and the case fails
+ORPHAN_GOAL_S = 1.0  # s: nodes end this soon after their launcher (issue 10)
+TIMING_GOALS = True  # judge the timing goals (make faults); the quick cases in make test only wait
 
 
 @dataclass
@@ -358,12 +360,13 @@ def _launcher_kill(graph: str, marker: str) -> Outcome:
         g.until(marker)
         time.sleep(2.0)
         os.kill(g.run.popen.pid, signal.SIGKILL)
-        left, waited = wait_gone(env["ROS_DOMAIN_ID"], 10.0)
+        left, waited = wait_gone(env["ROS_DOMAIN_ID"], RUN_TIMEOUT)
         info = flexlink("bag", "info", str(bag))
         recovered = bag.parent / "recovered"
         rec = flexlink("bag", "info", str(bag), "--recover", str(recovered))
         readable, _ = bag_readable(recovered)
-        ok = not left and waited <= 1.0 and readable and "Traceback" not in info.stderr + rec.stderr
+        limit = ORPHAN_GOAL_S if TIMING_GOALS else RUN_TIMEOUT  # a test must not fail on a slow machine
+        ok = not left and waited <= limit and readable and "Traceback" not in info.stderr + rec.stderr
         return Outcome(
             f"every node gone {waited:.2f} s after the launcher; unclosed bag: `bag info` exit "
             f"{info.returncode}, `--recover` exit {rec.returncode}, recovered bag readable: {readable}",

@@ -8,6 +8,7 @@ import campaign
 import pytest
 
 campaign.BAG_VARIANTS = 5  # damaged copies per kind here; make faults runs 20
+campaign.TIMING_GOALS = False  # speed is judged by make faults, not by a test on a possibly slow machine
 
 QUICK = [c for c in campaign.CASES if c.quick]
 
