@@ -415,18 +415,32 @@ def _recorder_stall() -> Outcome:
 
 
 # --- hostile messages -----------------------------------------------------------------------------------
-def _hostile(env: dict[str, str], topic: str, msgs: list, seconds: float, rate: float) -> int:
-    """Publish ``msgs`` in turn on ``topic`` at ``rate`` Hz for ``seconds`` s from a foreign node."""
+@contextmanager
+def foreign_node(env: dict[str, str], name: str) -> Iterator:
+    """A node of this process on the case's domain, in a context of its own, shut down on leaving."""
     import rclpy
     from rclpy.context import Context
     from rclpy.node import Node
 
-    from flexlink.ros.qos import CONTROL_QOS
-
     context = Context()
     rclpy.init(context=context, domain_id=int(env["ROS_DOMAIN_ID"]))
-    node = Node("hostile", context=context)
-    pub = node.create_publisher(type(msgs[0]), topic, CONTROL_QOS)
+    node = Node(name, context=context)
+    try:
+        yield node
+    finally:
+        node.destroy_node()
+        context.try_shutdown()
+
+
+def _hostile(env: dict[str, str], topic: str, msgs: list, seconds: float, rate: float) -> int:
+    """Publish ``msgs`` in turn on ``topic`` at ``rate`` Hz for ``seconds`` s from a foreign node."""
+    from flexlink.ros.qos import CONTROL_QOS
+
+    with foreign_node(env, "hostile") as node:
+        return _paced(node.create_publisher(type(msgs[0]), topic, CONTROL_QOS), msgs, seconds, rate)
+
+
+def _paced(pub, msgs: list, seconds: float, rate: float) -> int:
     sent, period = 0, 1.0 / rate
     end = time.monotonic() + seconds
     next_t = time.monotonic()
@@ -437,8 +451,6 @@ def _hostile(env: dict[str, str], topic: str, msgs: list, seconds: float, rate: 
         delay = next_t - time.monotonic()
         if delay > 0:
             time.sleep(delay)  # pacing the publisher
-    node.destroy_node()
-    context.try_shutdown()
     return sent
 
 
@@ -770,6 +782,50 @@ def _bad_params() -> Outcome:
 
 
 # --- parameter storm ------------------------------------------------------------------------------------
+def _storm_calls(env: dict[str, str]) -> tuple[dict[str, int], float | None, float]:
+    """2000 set_parameters on the controller's Ks at 200/s, valid and invalid alternating: (answers, the last
+    valid value sent, the value the node holds after)."""
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
+    from rclpy.parameter_client import AsyncParameterClient
+
+    answers = {"ok": 0, "refused": 0, "wrong": 0, "none": 0}
+    final = None
+    with foreign_node(env, "storm") as node:
+        client = AsyncParameterClient(node, "/controller")
+        client.wait_for_services(timeout_sec=30)
+        executor = SingleThreadedExecutor(context=node.context)
+        executor.add_node(node)
+        futures = []
+        start = time.monotonic()
+        for k in range(2000):  # 200 per second, answers taken as they come
+            valid = k % 2 == 0
+            value = 30.0 + (k % 20) if valid else (-1.0 if k % 4 == 1 else math.nan)
+            futures.append((valid, value, client.set_parameters([Parameter("Ks", value=value)])))
+            while time.monotonic() < start + (k + 1) / 200.0:
+                executor.spin_once(timeout_sec=0.001)
+        end = time.monotonic() + 30
+        while time.monotonic() < end and not all(f.done() for _, _, f in futures):
+            executor.spin_once(timeout_sec=0.05)
+        for valid, value, f in futures:
+            if not f.done():
+                answers["none"] += 1
+                continue
+            result = f.result().results[0]
+            if result.successful == valid and (valid or result.reason):
+                answers["ok" if valid else "refused"] += 1
+            else:
+                answers["wrong"] += 1
+            if valid:
+                final = value
+        got = client.get_parameters(["Ks"])
+        while not got.done():
+            executor.spin_once(timeout_sec=0.05)
+        applied = got.result().values[0].double_value
+        executor.shutdown()
+    return answers, final, applied
+
+
 @case(
     "params",
     "200 set_parameters calls/s for 10 s on the controller during a realtime run, valid and invalid mixed",
@@ -777,58 +833,14 @@ def _bad_params() -> Outcome:
     injected=2000,
 )
 def _storm() -> Outcome:
-    import rclpy
-    from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.node import Node
-    from rclpy.parameter import Parameter
-    from rclpy.parameter_client import AsyncParameterClient
-
     rates = {}
-    answers = {"ok": 0, "refused": 0, "wrong": 0, "none": 0}
-    final = None
     for storm in (False, True):
         with domain() as env:
             g = Graph(env, "sim_robust_adrc", "--mode", "realtime", "--duration", "16")
             try:
                 g.until("time starts")
                 if storm:
-                    context = Context()
-                    rclpy.init(context=context, domain_id=int(env["ROS_DOMAIN_ID"]))
-                    node = Node("storm", context=context)
-                    client = AsyncParameterClient(node, "/controller")
-                    client.wait_for_services(timeout_sec=30)
-                    executor = SingleThreadedExecutor(context=context)
-                    executor.add_node(node)
-                    futures = []
-                    start = time.monotonic()
-                    for k in range(2000):  # 200 per second, answers taken as they come
-                        valid = k % 2 == 0
-                        value = 30.0 + (k % 20) if valid else (-1.0 if k % 4 == 1 else math.nan)
-                        futures.append((valid, value, client.set_parameters([Parameter("Ks", value=value)])))
-                        while time.monotonic() < start + (k + 1) / 200.0:
-                            executor.spin_once(timeout_sec=0.001)
-                    end = time.monotonic() + 30
-                    while time.monotonic() < end and not all(f.done() for _, _, f in futures):
-                        executor.spin_once(timeout_sec=0.05)
-                    for valid, value, f in futures:
-                        if not f.done():
-                            answers["none"] += 1
-                            continue
-                        result = f.result().results[0]
-                        if result.successful == valid and (valid or result.reason):
-                            answers["ok" if valid else "refused"] += 1
-                        else:
-                            answers["wrong"] += 1
-                        if valid:
-                            final = value
-                    got = client.get_parameters(["Ks"])
-                    while not got.done():
-                        executor.spin_once(timeout_sec=0.05)
-                    applied = got.result().values[0].double_value
-                    executor.shutdown()
-                    node.destroy_node()
-                    context.try_shutdown()
+                    answers, final, applied = _storm_calls(env)
                 code = g.finish()
             finally:
                 kill_domain(env["ROS_DOMAIN_ID"])
