@@ -34,7 +34,6 @@ import sys
 import threading
 import time
 
-import numpy as np
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.task import Future
@@ -273,16 +272,16 @@ class BridgeNode(Node):
         """Counters of the run; command_gap_ms_* are the intervals between torque commands (what
         command_timeout must tolerate)."""
         f = self._last
-        gaps = np.array(self.bridge.gaps) * 1e3 if self.bridge.gaps else np.zeros(1)
+        gaps = self.bridge.gaps
         return dict(
             board=self.p["board"],
             samples_missed=self.bridge.missed,
             faults=self._faults,
             last_fault=f.fault if f else "",
             commands=self.bridge.commands,
-            command_gap_ms_p50=float(np.percentile(gaps, 50)),
-            command_gap_ms_p99=float(np.percentile(gaps, 99)),
-            command_gap_ms_max=float(gaps.max()),
+            command_gap_ms_p50=gaps.quantile(0.5) * 1e3,
+            command_gap_ms_p99=gaps.quantile(0.99) * 1e3,
+            command_gap_ms_max=gaps.max * 1e3,
         )
 
     # --- shutdown -------------------------------------------------------------------------------------------

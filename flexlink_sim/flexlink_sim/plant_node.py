@@ -30,7 +30,6 @@ and its timers use the steady clock, so ``use_sim_time`` only changes the stamps
 
 from __future__ import annotations
 
-import array
 import dataclasses
 import json
 import math
@@ -58,7 +57,7 @@ from flexlink.ros.executor import newest_only
 from flexlink.ros.node_main import run_node
 from flexlink.ros.params import declare_specs
 from flexlink.ros.qos import CLOCK_QOS, CONTROL_QOS, INPUT_QOS, SUMMARY_QOS
-from flexlink.rt import RT_PARAMS, PeriodicLoop, RealtimeSettings, apply_realtime, problems_message
+from flexlink.rt import RT_PARAMS, Durations, PeriodicLoop, RealtimeSettings, apply_realtime, problems_message
 from flexlink.sim import SIM_PARAMS, hub_measurement
 from flexlink_msgs.msg import ControllerStatus
 
@@ -91,7 +90,8 @@ class UnitNormals:
 
     With a known number of periods (duration > 0) they are the sequences of flexlink.sim.simulate: all
     disturbance draws, then all noise draws, from ``default_rng(seed)``, so a node run reproduces the batch
-    run. Without one (duration = 0) they come in blocks from two streams spawned from ``seed``.
+    run. Without one (duration = 0) they come in blocks of BLOCK from two streams spawned from ``seed``,
+    and only the block of the latest k is kept (k only grows): a run without end must not grow with it.
     """
 
     BLOCK = 4096
@@ -99,28 +99,34 @@ class UnitNormals:
     def __init__(self, seed: int, steps: int | None) -> None:
         if steps is not None:
             rng = np.random.default_rng(seed)
-            self._d, self._n = rng.standard_normal(steps), rng.standard_normal(steps)
+            self._values = [rng.standard_normal(steps), rng.standard_normal(steps)]
             self._streams = None
         else:
             seeds = np.random.SeedSequence(seed).spawn(2)
             self._streams = [np.random.default_rng(s) for s in seeds]
-            self._d, self._n = np.empty(0), np.empty(0)
+            self._values = [np.empty(0), np.empty(0)]
+        self._block = [-1, -1]  # the block each stream holds (streams only)
 
     def disturbance(self, k: int) -> float:
-        if k >= len(self._d):
-            self._d = self._grow(self._d, 0, k)
-        return float(self._d[k])
+        return self._draw(0, k)
 
     def noise(self, k: int) -> float:
-        if k >= len(self._n):
-            self._n = self._grow(self._n, 1, k)
-        return float(self._n[k])
+        return self._draw(1, k)
 
-    def _grow(self, values: np.ndarray, stream: int, k: int) -> np.ndarray:
+    def _draw(self, stream: int, k: int) -> float:
         if self._streams is None:
-            raise IndexError(f"period {k} is beyond the run's duration")
-        blocks = (k - len(values)) // self.BLOCK + 1
-        return np.concatenate([values, self._streams[stream].standard_normal(blocks * self.BLOCK)])
+            if k >= len(self._values[stream]):
+                raise IndexError(f"period {k} is beyond the run's duration")
+            return float(self._values[stream][k])
+        block, i = divmod(k, self.BLOCK)
+        if block != self._block[stream]:
+            if block < self._block[stream]:
+                raise IndexError(f"period {k} is before the kept block {self._block[stream]}")
+            gen = self._streams[stream]
+            for _ in range(block - self._block[stream] - 1):  # blocks passed over: drawn and dropped
+                gen.standard_normal(self.BLOCK)
+            self._values[stream], self._block[stream] = gen.standard_normal(self.BLOCK), block
+        return float(self._values[stream][i])
 
 
 class PlantNode(Node):
@@ -174,7 +180,7 @@ class PlantNode(Node):
         self._wall_start = 0.0
         self.stats = dict(samples=0, rejected_torques=0, unexpected_commands=0, deadline_misses=0,
                           overruns=0)
-        self.latencies = array.array("d")
+        self.latencies = Durations()
         self.get_logger().info(
             f"{p['mode']} plant, h = {p['h']:g} s, {self._n - 1} modes, "
             f"duration = {p['duration']:g} s; time starts when the graph is connected")
@@ -273,7 +279,7 @@ class PlantNode(Node):
                 self.stats["unexpected_commands"] += 1
             return
         now = time.monotonic()
-        self.latencies.append(now - self._last_publish)
+        self.latencies.add(now - self._last_publish)
         self._waiting = False
         tau = self._admit(msg.data)
         if self.phase == "closing":
@@ -303,7 +309,7 @@ class PlantNode(Node):
             sent = self._sent.pop(to_ns(msg.header.stamp), None)
         if sent is not None:
             k, wall = sent
-            self.latencies.append(time.monotonic() - wall)
+            self.latencies.add(time.monotonic() - wall)
             if k == self.plant.steps:
                 self._answered = k
 
@@ -332,12 +338,12 @@ class PlantNode(Node):
     # --- end of run -----------------------------------------------------------------------------------------
     def summary(self) -> dict:
         """Counters of the run so far; wall_time, realtime_factor and latency_ms_* are wall-clock figures."""
-        lat = np.frombuffer(self.latencies, dtype=float) * 1e3 if len(self.latencies) else np.zeros(1)
+        lat = self.latencies
         wall = time.monotonic() - self._wall_start if self._wall_start else 0.0
         return dict(mode=self.p["mode"], sim_time=self.plant.t, steps=self.plant.steps, **self.stats,
                     wall_time=wall, realtime_factor=self.plant.t / wall if wall > 0 else 0.0,
-                    latency_ms_p50=float(np.percentile(lat, 50)),
-                    latency_ms_p99=float(np.percentile(lat, 99)), latency_ms_max=float(lat.max()))
+                    latency_ms_p50=lat.quantile(0.5) * 1e3, latency_ms_p99=lat.quantile(0.99) * 1e3,
+                    latency_ms_max=lat.max * 1e3)
 
     def _finish(self, code: int) -> None:
         if self.phase == "done":

@@ -11,12 +11,15 @@ included) it starved the middleware's own threads on two cores and a run hung (m
 :class:`PeriodicLoop` runs ``tick(k)`` at absolute deadlines ``start + k period`` on the monotonic clock: a
 late tick does not shift the later ones, and the periods a tick overran are reported to it so the caller
 can integrate them (the plant) or count them.
+
+:class:`Durations` keeps a loop's latencies or gaps for its run summary in constant memory.
 """
 
 from __future__ import annotations
 
 import ctypes
 import ctypes.util
+import math
 import os
 import threading
 import time
@@ -104,6 +107,46 @@ def apply_realtime(settings: RealtimeSettings) -> list[str]:
 def problems_message(problems: Sequence[str]) -> str:
     """The one warning a node logs for the settings :func:`apply_realtime` could not apply."""
     return "real-time settings not applied, running without them: " + "; ".join(problems)
+
+
+class Durations:
+    """Durations [s] in constant memory, for the quantiles of a run summary: counts in log-spaced bins
+    1 % wide from 1 us to 1000 s, so a quantile is within 0.5 % of the sample's and the maximum exact.
+    The plant kept every latency of a run in an array: 8 bytes a step, 14 MB in the 30-minute soak (the
+    growth it measured). One thread adds (the executor's); readers may run on any other (the plant's
+    loop thread writes the summary): a reader works on a copy of the counts, taken in one C call."""
+
+    LOW, HIGH, WIDTH = 1e-6, 1e3, 1.01
+    _BINS = math.ceil(math.log(HIGH / LOW) / math.log(WIDTH)) + 2  # + one bin either side of the range
+    _LOG_LOW, _PER_LOG = math.log(LOW), 1.0 / math.log(WIDTH)
+
+    def __init__(self) -> None:
+        self._counts = [0] * self._BINS
+        self.count = 0
+        self.max = 0.0
+
+    def add(self, d: float) -> None:
+        # d > LOW is False for NaN too: a clock that went wrong is counted in the lowest bin, not lost
+        i = min(self._BINS - 1, 1 + int((math.log(d) - self._LOG_LOW) * self._PER_LOG)) if d > self.LOW else 0
+        self._counts[i] += 1
+        self.count += 1
+        if d > self.max:
+            self.max = d
+
+    def quantile(self, q: float) -> float:
+        """The ``q``-quantile (0..1; 0.0 before the first sample): the geometric centre of the bin that
+        holds it, never above the maximum."""
+        counts, top = self._counts.copy(), self.max
+        n = sum(counts)
+        if n == 0:
+            return 0.0
+        rank, seen, i = q * (n - 1), 0, 0
+        while seen + counts[i] <= rank:
+            seen += counts[i]
+            i += 1
+        if i == 0:
+            return min(self.LOW, top)
+        return min(self.LOW * self.WIDTH ** (i - 0.5), top)
 
 
 class PeriodicLoop:

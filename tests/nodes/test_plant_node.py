@@ -175,7 +175,7 @@ def test_realtime_with_an_answering_controller_meets_its_deadlines(ros):
     s = plant.summary()
     assert s["samples"] - 1 + s["overruns"] == 20
     assert s["deadline_misses"] <= 2
-    assert len(plant.latencies) >= s["samples"] - s["deadline_misses"]
+    assert plant.latencies.count >= s["samples"] - s["deadline_misses"]
     assert 0.0 < s["latency_ms_p50"] < 1e3
 
 
@@ -188,3 +188,18 @@ def test_encoder_counts_quantise_the_published_hub_angle_as_the_batch_loop_does(
     assert np.allclose(hub / step, np.round(hub / step), atol=1e-9)  # every reading is a whole count
     batch = batch_run("ladrc", duration=0.3, encoder_counts=4096)
     np.testing.assert_allclose([m.data for m in out["torque_command"]], batch.tau, rtol=0, atol=1e-12)
+
+
+def test_draws_of_a_run_without_end_are_the_streams_in_order_and_only_one_block_is_kept():
+    from flexlink_sim.plant_node import UnitNormals
+
+    seed, block = 7, UnitNormals.BLOCK
+    draws = UnitNormals(seed, None)
+    ks = [*range(0, 3 * block, 37), 5 * block + 1, 5 * block + 2]  # a jump: blocks 3 and 4 passed over
+    got = [(draws.disturbance(k), draws.noise(k)) for k in ks]
+    gens = [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(2)]
+    want = [g.standard_normal(6 * block) for g in gens]
+    assert got == [(want[0][k], want[1][k]) for k in ks]
+    assert all(len(v) == block for v in draws._values)  # a 30-minute run kept 1.8 M draws per stream
+    with pytest.raises(IndexError, match="before the kept block"):
+        draws.noise(block)

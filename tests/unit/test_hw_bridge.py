@@ -237,6 +237,15 @@ def test_missed_samples_are_accumulated_since_start():
     assert [f.missed_samples for f in frames] == [2, 4, 6, 8]
 
 
+def test_command_gaps_are_the_intervals_between_commands():
+    bridge = bridge_on(FakeBoard())
+    for t in (0.0, 2e-3, 4e-3, 7e-3):
+        bridge.command(0.0, t)
+    assert bridge.commands == 4 and bridge.gaps.count == 3
+    assert bridge.gaps.max == pytest.approx(3e-3)
+    assert bridge.gaps.quantile(0.5) == pytest.approx(2e-3, rel=5e-3)
+
+
 def driven_fake() -> tuple[FakeBoard, Bridge]:
     board = FakeBoard()
     bridge = bridge_on(board)

@@ -1,17 +1,20 @@
-"""flexlink.rt: the real-time knobs (parsing, refusals, applied to the calling thread only) and the periodic
-loop on absolute deadlines (overruns skip deadlines instead of queueing them)."""
+"""flexlink.rt: the real-time knobs (parsing, refusals, applied to the calling thread only), the periodic
+loop on absolute deadlines (overruns skip deadlines instead of queueing them) and the constant-memory
+duration record of the run summaries."""
 
 from __future__ import annotations
 
+import math
 import os
 import threading
 import time
 
+import numpy as np
 import pytest
 
 from flexlink.errors import ParameterError
 from flexlink.params import validate
-from flexlink.rt import RT_PARAMS, PeriodicLoop, RealtimeSettings, apply_realtime, parse_cpus
+from flexlink.rt import RT_PARAMS, Durations, PeriodicLoop, RealtimeSettings, apply_realtime, parse_cpus
 
 
 def test_cpu_lists_parse_like_taskset_and_bad_ones_are_refused():
@@ -77,3 +80,42 @@ def test_periodic_loop_keeps_absolute_deadlines_and_counts_overruns():
     assert loop.overruns == sum(p - 1 for _, p, _ in ticks)
     for k, _, at in ticks:
         assert at >= loop.start_time + k * 0.001  # never before its deadline
+
+
+def test_durations_quantiles_are_within_half_a_percent_of_numpys_and_the_maximum_is_exact():
+    rng = np.random.default_rng(3)
+    d = np.exp(rng.normal(math.log(4e-4), 1.0, 20_000))  # latencies spread over decades
+    rec = Durations()
+    for x in d:
+        rec.add(float(x))
+    assert rec.count == d.size and rec.max == d.max()
+    for q in (0.0, 0.1, 0.5, 0.9, 0.99, 0.999, 1.0):
+        assert rec.quantile(q) == pytest.approx(np.quantile(d, q, method="lower"), rel=5.1e-3)
+
+
+def test_durations_hold_constant_memory_and_count_what_lies_outside_their_range():
+    rec = Durations()
+    assert rec.quantile(0.5) == 0.0  # before the first sample, as the summaries expect
+    bins = len(rec._counts)
+    for x in (0.0, -1.0, 1e-9, math.nan, 5e3, 2e-3):
+        rec.add(x)
+    assert len(rec._counts) == bins and rec.count == 6 and rec.max == 5e3
+    assert rec.quantile(0.0) == Durations.LOW  # at or below the range: its lower end
+    assert rec.quantile(1.0) == pytest.approx(Durations.HIGH, rel=0.02)  # above: the top bin
+
+
+def test_durations_recorded_on_one_thread_and_read_on_another_lose_nothing():
+    """The plant's loop thread writes the summary while the executor's thread records latencies; an
+    array read through numpy's buffer failed the writer (BufferError, found by CI in the bridge)."""
+    rec, n = Durations(), 20_000
+
+    def write() -> None:
+        for k in range(n):
+            rec.add(1e-4 + 1e-9 * k)
+
+    writer = threading.Thread(target=write)
+    writer.start()
+    while writer.is_alive():
+        assert rec.quantile(0.5) >= 0.0
+    writer.join()
+    assert rec.count == n and sum(rec._counts) == n

@@ -15,7 +15,6 @@ the same monotonic clock as ``step``'s ``now``; one lock serialises them with th
 
 from __future__ import annotations
 
-import array
 import math
 import threading
 import time
@@ -28,6 +27,7 @@ from flexlink.hw.rig import FLEXGAGE, RIG_PARAMS, Conversions
 from flexlink.hw.safety import SAFETY_PARAMS, Limits, Supervisor
 from flexlink.model.arm import ARM_PARAMS, ArmModel, ArmParameters
 from flexlink.params import ParamSpec
+from flexlink.rt import Durations
 
 BOARD_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec(
@@ -78,7 +78,6 @@ VIRTUAL_PARAMS: tuple[ParamSpec, ...] = (
 RIG_ARM_PARAMS: tuple[ParamSpec, ...] = tuple(
     replace(s, default=getattr(FLEXGAGE, s.name)) for s in ARM_PARAMS
 )
-MAX_GAPS = 1_000_000  # command gaps kept for the summary (about an hour at 250 Hz)
 CORE_PARAMS = BOARD_PARAMS + RIG_PARAMS + SAFETY_PARAMS + OBSERVER_PARAMS + RIG_ARM_PARAMS + VIRTUAL_PARAMS
 
 
@@ -163,7 +162,7 @@ class Bridge:
         self.lock = threading.Lock()
         self.missed = 0
         self.commands = 0
-        self.gaps = array.array("d")  # s between consecutive torque commands (for the run summary)
+        self.gaps = Durations()  # between consecutive torque commands (for the run summary)
         self._t_command: float | None = None
         self._held = 0.0  # motor voltage over the current period [V]
         self._theta = self._tip = 0.0
@@ -214,8 +213,8 @@ class Bridge:
         with self.lock:
             self.supervisor.command(tau, now)
             self.commands += 1
-            if self._t_command is not None and len(self.gaps) < MAX_GAPS:
-                self.gaps.append(now - self._t_command)
+            if self._t_command is not None:
+                self.gaps.add(now - self._t_command)
             self._t_command = now
 
     def final_frame(self, last: Frame | None) -> Frame | None:
