@@ -105,10 +105,18 @@ def _arm(values: dict) -> ArmParameters:
     return ArmParameters.from_values(**{s.name: values[f"model.{s.name}"] for s in ARM_PARAMS})
 
 
-def _check(values: dict) -> None:
+_LAW_NAMES_ROS = {law: frozenset(ROS_NAME.get(s.name, s.name) for s in LAW_PARAMS[law]) for law in LAW_NAMES}
+
+
+def _check(changes: dict, values: dict) -> None:
+    """The rules a change can break: those of the laws it touches (every law's, so a switch to another
+    law cannot fail later) and the arm model's. Checking all of them on every set cost 0.2 ms of the
+    executor's thread per call (a parameter storm at 200/s, the fault campaign)."""
     for law in LAW_NAMES:
-        check_law_params(law, law_values(law, values))
-    _arm(values)
+        if not _LAW_NAMES_ROS[law].isdisjoint(changes):
+            check_law_params(law, law_values(law, values))
+    if any(name.startswith("model.") for name in changes):
+        _arm(values)
 
 
 def _needed_inputs(law: Law) -> tuple[str, ...]:
@@ -155,6 +163,12 @@ class ControllerNode(Node):
         model = self.model
         if any(name.startswith("model.") for name in changes):
             model = ArmModel(_arm(merged), basis=self._basis)
+        if model is self.model and merged["law"] == self.law.name:
+            # a gain retuned, in place: no rebuild per set, and a hand-over under way goes on
+            self.law.set_params(**{k: v for k, v in law_values(self.law.name, merged).items()
+                                   if ROS_NAME.get(k, k) in changes})
+            self._names = _needed_inputs(self.law)
+            return
         law = self._make_law(merged, model)
         if law.name != self.law.name:
             self.get_logger().info(f"law switched from {self.law.name} to {law.name}, handed over in "

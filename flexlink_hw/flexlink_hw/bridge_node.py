@@ -297,7 +297,7 @@ class BridgeNode(Node):
         super().destroy_node()
 
 
-def _check(merged: dict) -> None:
+def _check(changes: dict, merged: dict) -> None:
     if merged["mode"] != "realtime":
         raise ParameterError(
             "mode: the hardware bridge runs in real time only (lockstep is the simulated "

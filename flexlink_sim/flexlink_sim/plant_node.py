@@ -22,7 +22,11 @@ deadlock the run. Then, per period k:
   wall clock) are overruns, without a published sample. The loop thread takes ``thread_priority``,
   ``cpu_affinity`` and ``lock_memory`` (flexlink.rt); commands and parameter changes arrive on the
   executor thread: a lock keeps a payload change (and the bookkeeping of published samples) from
-  interleaving with a period's integration; a command is a single assignment of the held torque.
+  interleaving with a period's integration; a command is a single assignment of the held torque. A
+  command older than ``command_timeout`` is not held: the hub gets the torque of the motor at 0 V
+  (``motor_brake`` * -dq_r, the SRV02's back-EMF), as the rig's bridge puts 0 V after its timeout, until
+  commands resume (counted, warned; no latch: the simulation has no arm service). Holding the last torque
+  through a 5 s controller stall swung the arm 0.78 rad (the fault campaign).
 
 The plant's own clock: its stamps come from the simulation (lockstep) or the system clock (realtime)
 and its timers use the steady clock, so ``use_sim_time`` only changes the stamps of its log messages.
@@ -49,6 +53,7 @@ from std_msgs.msg import Float64
 
 from flexlink.control.laws import TORQUE_LIMIT
 from flexlink.errors import ModelError
+from flexlink.hw.rig import C2_SRV02
 from flexlink.model.arm import ARM_PARAMS, ArmParameters
 from flexlink.model.plant import Plant
 from flexlink.params import ParamSpec
@@ -70,13 +75,19 @@ NODE_PARAMS: tuple[ParamSpec, ...] = (
               "N m", low=0.0, low_open=True),
     ParamSpec("max_abs_torque", 10 * TORQUE_LIMIT.default, "a command with |tau| above this (or non-finite) "
               "is absurd: zero torque is applied and the event counted", "N m", low=0.0, low_open=True),
+    ParamSpec("command_timeout", 0.05, "realtime: a torque_command older than this is dropped and the hub "
+              "torque becomes motor_brake * -dq_r, as on the rig at 0 V, until commands resume (0: hold the "
+              "last command however old; lockstep waits for each command instead)", "s", low=0.0),
+    ParamSpec("motor_brake", C2_SRV02, "realtime: hub torque per hub speed with the motor at 0 V after a "
+              "command timeout (the SRV02's back-EMF constant C2; 0: the hub coasts)", "N m s/rad", low=0.0),
     ParamSpec("min_subscribers", 3, "joint_states subscriptions that must be matched before time starts "
               "(eso, controller, trajectory)", low=0),
 )
 PLANT_PARAMS: tuple[ParamSpec, ...] = (
     ARM_PARAMS + tuple(s for s in SIM_PARAMS if s.name != "duration") + NODE_PARAMS + RT_PARAMS
 )
-RUNTIME = frozenset({"Mc", "Ic", "rc", "disturbance_std", "noise_std", "torque_limit", "max_abs_torque"})
+RUNTIME = frozenset({"Mc", "Ic", "rc", "disturbance_std", "noise_std", "torque_limit", "max_abs_torque",
+                     "command_timeout", "motor_brake"})
 READ_ONLY = tuple(s.name for s in PLANT_PARAMS if s.name not in RUNTIME)
 PAYLOAD = ("Mc", "Ic", "rc")
 STALL_AFTER_S = 2.0  # first "waiting for ..." report; repeated every STALL_REPEAT_S
@@ -169,6 +180,8 @@ class PlantNode(Node):
         self.phase = "graph"  # graph -> closing (state 0 out, no command yet) -> running -> done
         self.applied = 0.0  # torque applied over the last period [N m]
         self._hold = 0.0  # realtime: latest admitted command
+        self._t_command = 0.0  # realtime: monotonic time it arrived
+        self._timed_out = False  # realtime: braking at 0 V since the last command grew too old
         self._waiting = False  # lockstep: a state is out and its command has not arrived
         self._since = time.monotonic()  # start of the current wait (graph, or command)
         self._last_report = -math.inf
@@ -179,7 +192,7 @@ class PlantNode(Node):
         self._answered = -1  # realtime: newest k whose controller/status arrived before the next tick
         self._wall_start = 0.0
         self.stats = dict(samples=0, rejected_torques=0, unexpected_commands=0, deadline_misses=0,
-                          overruns=0)
+                          overruns=0, command_timeouts=0)
         self.latencies = Durations()
         self.get_logger().info(
             f"{p['mode']} plant, h = {p['h']:g} s, {self._n - 1} modes, "
@@ -274,7 +287,7 @@ class PlantNode(Node):
     def _on_command(self, msg: Float64) -> None:
         if not self._waiting:
             if self.phase == "running":
-                self._hold = self._admit(msg.data)
+                self._hold, self._t_command = self._admit(msg.data), time.monotonic()
             else:
                 self.stats["unexpected_commands"] += 1
             return
@@ -292,7 +305,7 @@ class PlantNode(Node):
             if self._advance(tau):
                 self._publish_state()
         else:
-            self._hold = tau
+            self._hold, self._t_command = tau, now
             self._answered = 0
             self._loop = PeriodicLoop(self.p["h"], self._tick, self._rt, name="plant-loop",
                                       on_problems=self._rt_problems)
@@ -323,9 +336,21 @@ class PlantNode(Node):
         if self._final is not None:
             periods = min(periods, self._final - self.plant.steps)
         self.stats["overruns"] += periods - 1
+        timeout = self.p["command_timeout"]
+        if timeout > 0 and time.monotonic() - self._t_command > timeout:
+            if not self._timed_out:
+                self._timed_out = True
+                self.stats["command_timeouts"] += 1
+                self.get_logger().warning(
+                    f"no torque_command for {timeout:g} s: motor at 0 V (back-EMF brake) until commands "
+                    f"resume ({self.stats['command_timeouts']} timeouts so far)", throttle_duration_sec=1.0)
+        elif self._timed_out:
+            self._timed_out = False
+            self.get_logger().info("torque_command resumed")
         with self._lock:
             for _ in range(periods):
-                if not self._advance(self._hold):
+                tau = -self.p["motor_brake"] * self.plant.dq[0] if self._timed_out else self._hold
+                if not self._advance(tau):
                     return False
         self._publish_state()
         return True

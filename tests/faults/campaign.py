@@ -249,15 +249,15 @@ for _mode in ("lockstep", "realtime"):
         )(lambda m=_mode, n=_node: _kill_case(m, "processes", n))
 
 
-def _stop_case(mode: str, target: str, seconds: float) -> Outcome:
-    with recorded("sim_robust_adrc", "--mode", mode, "--layout", "processes", "--duration", "30") as (
+def _stop_case(mode: str, layout: str, target: str, seconds: float) -> Outcome:
+    with recorded("sim_robust_adrc", "--mode", mode, "--layout", layout, "--duration", "24") as (
         env,
         g,
         bag,
     ):
         g.until("time starts")
         time.sleep(2.0)
-        pid = g.pid(target)
+        pid = g.pid("plant" if target == "sim" else target)  # sim: the container
         os.kill(pid, signal.SIGSTOP)
         time.sleep(seconds)  # the fault: stopped this long
         os.kill(pid, signal.SIGCONT)
@@ -270,32 +270,45 @@ def _stop_case(mode: str, target: str, seconds: float) -> Outcome:
         import numpy as np
 
         # the reference of a skipped sample is missing (NaN): the error over the samples that have one.
-        # After a long open-loop hold the link rings down with mode 1's time constant (about 6 s at zeta
+        # After a long open-loop stretch the link rings down with mode 1's time constant (about 6 s at zeta
         # 0.025): the error must fall by 3x from the 10 s after the stop to the last 5 s, or be small
         err = np.abs(m.q[:, 0] - m.reference["position"])
         after = float(np.nanmax(err[(m.t > 2.0) & (m.t < 12.0)]))
         end = float(np.nanmax(err[m.t > m.t[-1] - 5.0]))
+        timeouts = summary.get("command_timeouts", 0)
         ok = code == 0 and finite_bounded(tau, 10.0) and (end < 1e-3 or end < after / 3.0) and end < 2e-2
         return Outcome(
-            f"exit {code}; deadline misses {summary.get('deadline_misses', 0)}; largest q_r error "
-            f"{after:.1e} rad in the 10 s after the stop, {end:.1e} rad over the last 5 s of 30",
+            f"exit {code}; deadline misses {summary.get('deadline_misses', 0)}, command timeouts {timeouts}; "
+            f"largest q_r error {after:.1e} rad in the 10 s after the stop, {end:.1e} rad over the last 5 s "
+            f"of 24",
             ok,
-            {"deadline_misses": summary.get("deadline_misses", 0), "end_error_rad": end},
+            {"deadline_misses": summary.get("deadline_misses", 0), "command_timeouts": timeouts,
+             "error_after_rad": after, "end_error_rad": end},
         )
 
 
-for _mode, _expect in (
-    (
-        "realtime",
-        "plant holds the last torque, counts the missed deadlines; tracking "
-        "recovers after SIGCONT; run completes (exit 0)",
-    ),
-    ("lockstep", "time stops with the controller and resumes; run completes (exit 0)"),
-):
-    for _t in (0.05, 0.5, 5.0):
-        case("processes", f"sim {_mode}: controller SIGSTOPped {_t * 1e3:g} ms", _expect)(
-            lambda m=_mode, t=_t: _stop_case(m, "controller", t)
-        )
+_STOP_EXPECTED = {
+    ("realtime", "plant"): "no samples while stopped; on SIGCONT the plant integrates the stopped time with "
+    "the motor brake (its command timed out); tracking recovers; run completes (exit 0)",
+    ("realtime", "controller"): "after command_timeout (50 ms) the plant brakes the hub (0 V) instead of "
+    "holding the last torque; tracking recovers after SIGCONT; run completes (exit 0)",
+    ("realtime", "eso"): "the controller's estimate goes stale: zero torque commanded (stale_timeout); "
+    "tracking recovers after SIGCONT; run completes (exit 0)",
+    ("realtime", "trajectory"): "the controller's reference goes stale: zero torque commanded; tracking "
+    "recovers after SIGCONT; run completes (exit 0)",
+    ("realtime", "sim"): "the whole loop stopped; on SIGCONT the plant integrates the stopped time with the "
+    "motor brake; tracking recovers; run completes (exit 0)",
+}
+for _mode in ("realtime", "lockstep"):
+    for _layout, _targets in (("graph", ("sim",)), ("processes", SIM_NODES)):
+        for _target in _targets:
+            _what = "the `sim` container" if _target == "sim" else _target
+            _expect = _STOP_EXPECTED.get(
+                (_mode, _target), "time stops with the stopped process and resumes; run completes (exit 0)")
+            for _t in (0.05, 0.5, 5.0):
+                case("processes", f"sim {_mode}, {_layout}: {_what} SIGSTOPped {_t * 1e3:g} ms", _expect)(
+                    lambda m=_mode, la=_layout, n=_target, t=_t: _stop_case(m, la, n, t)
+                )
 
 
 def _rig_case(signame: str, seconds: float) -> Outcome:

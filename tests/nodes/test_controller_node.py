@@ -114,6 +114,22 @@ def test_law_switch_hands_the_torque_over_without_a_step(ros, ctl):
     assert first.tau == pytest.approx(before.tau + 0.25 * (target - before.tau), rel=1e-12)
 
 
+def test_a_gain_retuned_during_a_hand_over_changes_the_new_law_and_the_hand_over_goes_on(ros, ctl):
+    """Gains are set in place: rebuilding the law at every set cost the executor's thread and ended a
+    hand-over under way with a step to the new law."""
+    node, io = ctl
+    assert ros.set_param("controller", "switch_samples", 4).successful
+    io.send(1 * MS)
+    old = io.status_number(1).tau
+    assert ros.set_param("controller", "law", "ladrc").successful
+    io.send(2 * MS)
+    io.status_number(2)
+    assert ros.set_param("controller", "omega_c", 60).successful
+    io.send(3 * MS)
+    new = make_law("ladrc", omega_c=60.0, kf=0.0).compute(REF, EST).tau
+    assert io.status_number(3).tau == pytest.approx(0.5 * old + 0.5 * new, rel=1e-12)
+
+
 def test_law_switches_at_run_time_from_the_current_parameters(ros, ctl):
     node, io = ctl
     assert ros.set_param("controller", "switch_samples", 1).successful  # outright, to check each law's torque

@@ -167,6 +167,28 @@ def test_realtime_counts_missed_deadlines_and_measures_latency(ros):
     assert abs(stamps[0] - time.time()) < 60.0  # realtime stamps are system time, as on the hardware
 
 
+@pytest.mark.parametrize("timeout", [0.05, 0.0])
+def test_realtime_a_command_older_than_the_timeout_gives_way_to_the_motor_brake(ros, timeout):
+    """The controller answers states 0-4 with 0.5 N m, then falls silent for the rest of the 0.5 s run:
+    after command_timeout the hub gets -motor_brake * dq_r (the rig at 0 V); with 0 it keeps the command."""
+    fake = FakeController(ros, lambda k: 0.5 if k < 5 else None)
+    plant = ros.node(PlantNode, min_subscribers=1, mode="realtime", h=0.01, duration=0.5,
+                     command_timeout=timeout)
+    ros.wait_for(plant.done.done, what="the end of the realtime run")
+    s, states = plant.summary(), fake.states
+    last = states[-1]
+    assert fake.answered == 5
+    if timeout:
+        assert s["command_timeouts"] == 1
+        # the brake of each period from the hub speed at its start: the previous sample's, where no
+        # overrun lies between (stamps one h apart)
+        pairs = [(a, b) for a, b in zip(states[-10:], states[-9:], strict=False)
+                 if abs(to_ns(b.header.stamp) - to_ns(a.header.stamp) - 10_000_000) < 2_000_000]
+        assert pairs and all(b.effort[0] == -plant.p["motor_brake"] * a.velocity[0] for a, b in pairs)
+    else:
+        assert s["command_timeouts"] == 0 and last.effort[0] == 0.5
+
+
 def test_realtime_with_an_answering_controller_meets_its_deadlines(ros):
     """A 50 Hz plant (h = 20 ms) leaves an in-process echo ample time, even on a loaded machine."""
     FakeController(ros, lambda k: 0.0, status=True)

@@ -8,7 +8,7 @@ choices) and registers the callbacks that make the parameter services behave lik
   (``ros2 param set controller Ks 1`` sends an integer) and an integral DOUBLE sent for an integer
   parameter into an INTEGER, so the stored type is always the spec's;
 - an on-set callback checks each value with ``spec.check`` (type, finiteness, bounds, choices), then an
-  optional cross-parameter ``check(merged)`` on the full set of values, then the node's
+  optional cross-parameter ``check(changes, merged)`` on the full set of values, then the node's
   ``apply(changes, merged)``; any :class:`~flexlink.errors.FlexlinkError` refuses the whole request with
   ``SetParametersResult(successful=False, reason=...)`` and nothing changes.
 
@@ -41,8 +41,9 @@ from rclpy.parameter import Parameter
 from flexlink.errors import FlexlinkError
 from flexlink.params import ParamSpec
 
-Check = Callable[[Mapping[str, Any]], None]
-"""Cross-parameter rule on the merged values; raises ParameterError (or another FlexlinkError)."""
+Check = Callable[[Mapping[str, Any], Mapping[str, Any]], None]
+"""``check(changes, merged)``: cross-parameter rules on the merged values (``changes`` says which may have
+broken one: the unchanged ones passed before); raises ParameterError (or another FlexlinkError)."""
 Apply = Callable[[Mapping[str, Any], Mapping[str, Any]], None]
 """``apply(changes, merged)``: put validated changes into effect; raising FlexlinkError refuses them."""
 
@@ -134,7 +135,7 @@ class NodeParameters(Mapping[str, Any]):
             if changes and not self._starting:
                 merged = {**self._values, **changes}
                 if self._check is not None:
-                    self._check(merged)
+                    self._check(changes, merged)
                 if self._apply is not None:
                     self._apply(changes, merged)
         except FlexlinkError as err:
@@ -150,7 +151,7 @@ class NodeParameters(Mapping[str, Any]):
             if name in read_only:
                 node.set_descriptor(name, descriptor(spec, read_only=True))
         if self._check is not None:
-            self._check(dict(self._values))
+            self._check(dict(self._values), dict(self._values))  # every value is new at start-up
         self._starting = False
 
 
