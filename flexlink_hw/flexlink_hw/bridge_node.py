@@ -47,7 +47,7 @@ from flexlink.hw.rig import Conversions
 from flexlink.hw.safety import Limits, SafetyError
 from flexlink.params import ParamSpec
 from flexlink.ros.convert import header, joint_names, joint_state
-from flexlink.ros.executor import newest_only
+from flexlink.ros.executor import newest_only, superseded
 from flexlink.ros.node_main import run_node
 from flexlink.ros.params import declare_specs
 from flexlink.ros.qos import CONTROL_QOS, INPUT_QOS
@@ -279,6 +279,7 @@ class BridgeNode(Node):
             faults=self._faults,
             last_fault=f.fault if f else "",
             commands=self.bridge.commands,
+            superseded_commands=superseded(self._cmd_sub),
             command_gap_ms_p50=gaps.quantile(0.5) * 1e3,
             command_gap_ms_p99=gaps.quantile(0.99) * 1e3,
             command_gap_ms_max=gaps.max * 1e3,

@@ -58,7 +58,7 @@ from flexlink.model.arm import ARM_PARAMS, ArmParameters
 from flexlink.model.plant import Plant
 from flexlink.params import ParamSpec
 from flexlink.ros.convert import header, joint_names, joint_state, seconds_to_ns, to_ns, to_time
-from flexlink.ros.executor import newest_only
+from flexlink.ros.executor import newest_only, superseded
 from flexlink.ros.node_main import run_node
 from flexlink.ros.params import declare_specs
 from flexlink.ros.qos import CLOCK_QOS, CONTROL_QOS, INPUT_QOS, SUMMARY_QOS
@@ -366,6 +366,7 @@ class PlantNode(Node):
         lat = self.latencies
         wall = time.monotonic() - self._wall_start if self._wall_start else 0.0
         return dict(mode=self.p["mode"], sim_time=self.plant.t, steps=self.plant.steps, **self.stats,
+                    superseded_commands=superseded(self._cmd_sub),
                     wall_time=wall, realtime_factor=self.plant.t / wall if wall > 0 else 0.0,
                     latency_ms_p50=lat.quantile(0.5) * 1e3, latency_ms_p99=lat.quantile(0.99) * 1e3,
                     latency_ms_max=lat.max * 1e3)

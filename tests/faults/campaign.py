@@ -556,10 +556,12 @@ def _hostile_case(topic: str) -> Outcome:
         ok = code == 0 and effort_ok and len(ours) > 0
         return Outcome(
             f"{sent} sent ({sent / 3.0:.0f}/s); exit {code}; every applied torque finite and within "
-            f"10 N m: {effort_ok}; plant rejected {summary.get('rejected_torques', 0)}, unexpected "
-            f"{summary.get('unexpected_commands', 0)}; {reacted[0] if reacted else 'no warning'}",
+            f"10 N m: {effort_ok}; plant rejected {summary.get('rejected_torques', 0)}, superseded "
+            f"{summary.get('superseded_commands', 0)}, unexpected {summary.get('unexpected_commands', 0)}; "
+            f"{reacted[0] if reacted else 'no warning'}",
             ok,
-            {"sent": sent, "rejected_torques": summary.get("rejected_torques", 0)},
+            {"sent": sent, "rejected_torques": summary.get("rejected_torques", 0),
+             "superseded_commands": summary.get("superseded_commands", 0)},
         )
 
 

@@ -22,7 +22,7 @@ from rclpy.serialization import serialize_message
 from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
-from flexlink.ros.executor import RCLPY_VERSION, CallbackError, LeanExecutor, newest_only
+from flexlink.ros.executor import RCLPY_VERSION, CallbackError, LeanExecutor, newest_only, superseded
 
 
 def test_rclpy_is_the_version_whose_internals_are_used():
@@ -280,6 +280,6 @@ def test_a_newest_only_subscription_gets_the_newest_queued_message_and_counts_th
     wait_for(lambda: pub.wait_for_all_acked(), what="the five messages delivered")
     while not got:
         executor.spin_once(0.05)
-    assert got == [4.0] and executor.skipped == 4
+    assert got == [4.0] and executor.skipped == 4 and superseded(sub) == 4
     executor.shutdown()
     node.destroy_node()

@@ -21,10 +21,12 @@ trivial nodes: 950 lockstep steps/s, 6 % of realtime deadlines met). This execut
 - never waits longer than ``max_wait`` s, so Python's signal handlers (run only between bytecodes, and the
   wait is in C) take effect within that time;
 - delivers only the newest queued message of a subscription marked with :func:`newest_only` (the control
-  nodes' inputs), counting the ones it skips in ``skipped``: a node that fell behind (a stopped or starved
-  process) otherwise answered its backlog one sample per wake, and on a loaded machine never caught up, so
-  its commands stayed several periods late, beyond the loop's delay margin (the fault campaign, issue 10:
-  a controller SIGSTOPped for 50 ms left the realtime arm oscillating).
+  nodes' inputs), counting the ones it skips in ``skipped`` and per subscription (:func:`superseded`, what
+  a node's run summary reports: a flood of hostile messages is mostly superseded, not refused): a node
+  that fell behind (a stopped or starved process) otherwise answered its backlog one sample per wake, and
+  on a loaded machine never caught up, so its commands stayed several periods late, beyond the loop's
+  delay margin (the fault campaign, issue 10: a controller SIGSTOPped for 50 ms left the realtime arm
+  oscillating).
 
 Callback groups are not consulted: one thread runs every callback, so nothing runs concurrently anyway.
 
@@ -70,7 +72,13 @@ def newest_only(subscription: Subscription) -> Subscription:
     (the skipped ones are counted on the executor). Mark it as it is created: the executor reads the mark
     when it builds its wait set (creating the subscription makes it rebuild). Other executors ignore it."""
     subscription._flexlink_newest = True  # type: ignore[attr-defined]
+    subscription._flexlink_superseded = 0  # type: ignore[attr-defined]
     return subscription
+
+
+def superseded(subscription: Subscription) -> int:
+    """Messages of a :func:`newest_only` subscription replaced by a newer one before its callback ran."""
+    return getattr(subscription, "_flexlink_superseded", 0)
 
 
 class CallbackError(FlexlinkError):
@@ -292,9 +300,13 @@ class LeanExecutor(Executor):
             if taken is None:
                 continue
             if newest:
+                skipped = 0
                 while (newer := sub.handle.take_message(sub.msg_type, sub.raw)) is not None:
                     taken = newer
-                    self.skipped += 1
+                    skipped += 1
+                if skipped:
+                    self.skipped += skipped
+                    sub._flexlink_superseded += skipped
             if sub._callback_type is Subscription.CallbackType.MessageOnly:
                 self._guarded(node, "subscription", sub.callback, taken[0])
             else:
