@@ -13,10 +13,12 @@ import os
 import sys
 import time
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from flexlink import reproduce
 from flexlink.analysis.command import register as register_analyze
 from flexlink.control.laws import satisfies_a2
 from flexlink.control.presets import PAPER, PRESETS
@@ -27,20 +29,6 @@ from flexlink.model.arm import ArmModel, ArmParameters
 from flexlink.proc import install_signal_handlers
 from flexlink.ros.launcher import LAYOUTS
 from flexlink.sim import LAWS, RunConfig, run
-
-#: The paper's Table V (robust ADRC vs "traditional ADRC", f = f_hat, b = b_hat), for side-by-side display.
-PAPER_TABLE_V = {
-    "paper Table V, robust ADRC": {
-        "q_r": {"MAE": 9e-3, "RMSE": 4e-5, "OS": 0.0, "ST": 6.02, "SSE": 2e-4},
-        "q_f1": {"MAE": 1.7e-2, "RMSE": 7e-5, "SSE": 1e-4},
-        "q_f2": {"MAE": 4e-4, "RMSE": 1.7e-6, "SSE": 3e-5},
-    },
-    "paper Table V, trad. ADRC": {
-        "q_r": {"MAE": 0.9, "RMSE": 5e-1, "OS": 0.1, "ST": 6.4, "SSE": 3e-5},
-        "q_f1": {"MAE": 6e-2, "RMSE": 1e-2, "SSE": 2e-5},
-        "q_f2": {"MAE": 1e-3, "RMSE": 2e-4, "SSE": 1e-7},
-    },
-}
 
 
 def parse_assignments(items: Sequence[str]) -> dict[str, Any]:
@@ -140,9 +128,34 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     )
     rows = {name: r.metrics() for name, r in results.items()}
     if args.compare:
-        rows.update(PAPER_TABLE_V)
+        rows.update({"paper Table V, robust ADRC": reproduce.PAPER["V"]["robust_adrc"],
+                     "paper Table V, trad. ADRC": reproduce.PAPER["V"]["ladrc"]})
     print_table(rows)
     return 0
+
+
+def cmd_reproduce(args: argparse.Namespace) -> int:
+    progress = None
+    if sys.stderr.isatty() and not args.json:
+        def progress(text: str) -> None:
+            print(f"\r\033[Kreproduce: {text}", end="", file=sys.stderr, flush=True)
+
+    rep = reproduce.reproduce(args.what, jobs=args.jobs, graph=not args.no_graph, progress=progress)
+    if progress:
+        print("\r\033[K", end="", file=sys.stderr, flush=True)
+    if args.json:
+        print("\n".join(rep.json_lines()))
+    else:
+        for title, header, rows in rep.tables():
+            print(reproduce.text_table(title, header, rows))
+        verdicts = rep.verdicts()
+        print(reproduce.text_table("Verdicts", ["verdict", "claim", "source", "evidence"],
+                                   [[v.verdict, v.claim, v.source, v.evidence] for v in verdicts]))
+        print(f"{len(rep.runs)} simulated runs, {len(rep.graph)} graph runs, {rep.seconds:.0f} s")
+    if args.report:
+        report = reproduce.write_report(rep, args.report)
+        print(f"report: {report}", file=sys.stderr)
+    return 0  # a report: the verdicts are in the output, not in the exit code
 
 
 def cmd_stability(args: argparse.Namespace) -> int:
@@ -437,6 +450,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
     p.set_defaults(func=cmd_simulate)
 
+    p = sub.add_parser("reproduce", help="the paper's Tables II-VI, Figs. 3-8 and 12 next to ours, verdicts")
+    p.add_argument("what", nargs="*", choices=(*reproduce.WHAT, []), metavar="WHAT",
+                   help=f"what to reproduce, among {', '.join(reproduce.WHAT)} (default: all)")
+    p.add_argument("--report", type=Path, metavar="DIR", help="write DIR/report.md, the tables and figures")
+    p.add_argument("--json", action="store_true", help="one JSON object per run, paper value and verdict")
+    p.add_argument("--jobs", type=_positive_int, help="processes for the simulated runs (default: the CPUs)")
+    p.add_argument("--no-graph", action="store_true",
+                   help="leave out the runs through the node graph (the Table V lockstep check, Fig. 12)")
+    p.set_defaults(func=cmd_reproduce)
+
     p = sub.add_parser("stability", help="closed-loop stability certificate of the linearised sampled loop")
     _loop_arguments(p, "any arm, ESO or law parameter, and h, as for simulate, e.g. kf=20 zeta=0.03 phi=0.05")
     p.add_argument(
@@ -445,6 +468,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     p.set_defaults(func=cmd_stability)
     return parser
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+    return value
 
 
 def _loop_arguments(p: argparse.ArgumentParser, assignments: str) -> None:

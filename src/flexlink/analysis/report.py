@@ -65,7 +65,7 @@ def _mark(axes: Sequence[Any], marks: list[tuple[float, str]], labelled: Any) ->
                                                       "pad": 1})
 
 
-def _figure(rows: int, cols: int, title: str) -> tuple[Any, np.ndarray]:
+def new_figure(rows: int, cols: int, title: str) -> tuple[Any, np.ndarray]:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -76,7 +76,7 @@ def _figure(rows: int, cols: int, title: str) -> tuple[Any, np.ndarray]:
     return fig, axes
 
 
-def _save(fig: Any, path: Path) -> None:
+def save_figure(fig: Any, path: Path) -> None:
     import matplotlib.pyplot as plt
 
     for ax in fig.axes:
@@ -95,7 +95,7 @@ def figures(result: Result, label: str, directory: Path) -> tuple[list[Path], li
     marks = _marks(result)
     written, skipped = [], []
     coords = ["q_r"] + [f"q_f{i}" for i in range(1, min(run.q.shape[1], 3))]
-    fig, axes = _figure(len(coords), 2, f"{label}: desired vs measured, and error e = measured - desired")
+    fig, axes = new_figure(len(coords), 2, f"{label}: desired vs measured, and error e = measured - desired")
     desired = np.where(run.aligned, run.reference["position"], np.nan)
     for i, name in enumerate(coords):
         unit = _UNITS.get(name, "m")
@@ -108,9 +108,9 @@ def figures(result: Result, label: str, directory: Path) -> tuple[list[Path], li
     axes[0, 0].legend(loc="lower right", fontsize=8)
     _mark(axes.flat, marks, axes[0, 0])
     written.append(directory / f"{slug}_tracking.png")
-    _save(fig, written[-1])
+    save_figure(fig, written[-1])
 
-    fig, axes = _figure(1, 1, f"{label}: hub torque")
+    fig, axes = new_figure(1, 1, f"{label}: hub torque")
     ax = axes[0, 0]
     ax.plot(run.t, run.tau, label="applied (joint_states effort)", color="tab:blue", linewidth=0.6)
     window = max(1, round(TREND_S / float(np.median(np.diff(run.t)))))
@@ -124,7 +124,7 @@ def figures(result: Result, label: str, directory: Path) -> tuple[list[Path], li
     ax.legend(loc="lower right", fontsize=8)
     _mark([ax], marks, ax)
     written.append(directory / f"{slug}_torque.png")
-    _save(fig, written[-1])
+    save_figure(fig, written[-1])
 
     for series, role, column, ylabel, what, stem in (
         (run.eso, "eso/estimate", "f_hat", "f_hat (rad/s^2)", "estimated total disturbance", "disturbance"),
@@ -133,16 +133,16 @@ def figures(result: Result, label: str, directory: Path) -> tuple[list[Path], li
         if series is None:
             skipped.append(f"{stem} figure skipped: no {role} in the bag")
             continue
-        fig, axes = _figure(1, 1, f"{label}: {what}")
+        fig, axes = new_figure(1, 1, f"{label}: {what}")
         axes[0, 0].plot(run.t, series[column], color="tab:green", linewidth=0.8)
         axes[0, 0].set_ylabel(ylabel)
         _mark([axes[0, 0]], marks, axes[0, 0])
         written.append(directory / f"{slug}_{stem}.png")
-        _save(fig, written[-1])
+        save_figure(fig, written[-1])
     return written, skipped
 
 
-def _table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> list[str]:
+def md_table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> list[str]:
     return ["| " + " | ".join(header) + " |", "|" + "---|" * len(header),
             *("| " + " | ".join(row) + " |" for row in rows), ""]
 
@@ -161,7 +161,7 @@ def markdown(results: Sequence[Result], figs: dict[str, list[Path]], skipped: di
              "0): MAE = max |e|, RMSE, OS = overshoot in % of the move, ST = time from the first sample "
              "after which q_r stays within 2 % of the move, SSE = mean |e| over the last 1 s. Modal "
              "coordinates in m of tip deflection. Definitions: docs/analysis.md.", "", "## Runs", ""]
-    lines += _table(
+    lines += md_table(
         ["run", "bag", "law", "duration (s)", "samples", "with reference", "with eso/estimate",
          "with controller/status"],
         [[n, f"`{r.run.bag}`", r.run.law or "-", f"{r.run.t[-1]:.3f}",
@@ -173,9 +173,9 @@ def markdown(results: Sequence[Result], figs: dict[str, list[Path]], skipped: di
     for coord in coords:
         unit = _UNITS.get(coord, "m")
         lines += [f"### {coord}", ""]
-        lines += _table(["run", f"MAE ({unit})", f"RMSE ({unit})", "OS (%)", "ST (s)", f"SSE ({unit})"],
-                        [[n, *(fmt(r.metrics.get(coord, {}).get(m)) for m in METRICS)]
-                         for n, r in zip(names, results, strict=True)])
+        lines += md_table(["run", f"MAE ({unit})", f"RMSE ({unit})", "OS (%)", "ST (s)", f"SSE ({unit})"],
+                          [[n, *(fmt(r.metrics.get(coord, {}).get(m)) for m in METRICS)]
+                           for n, r in zip(names, results, strict=True)])
     est = [(n, r.estimation) for n, r in zip(names, results, strict=True) if r.estimation is not None]
     if est:
         lines += ["## Estimation (offline ESO on the recorded q_r and applied torque)", "",
@@ -190,12 +190,13 @@ def markdown(results: Sequence[Result], figs: dict[str, list[Path]], skipped: di
                 on = e["online"]
                 rows.append([n, "online (recorded)", ", ".join(f"{w:g}" for w in on["omega0"]), "-",
                              fmt(on["x1"]), fmt(on["x2"]), str(on["samples"])])
-        lines += _table(["run", "estimate", "omega0 (rad/s)", "b0", "x1 RMSE (rad)", "x2 RMSE (rad/s)",
-                         "samples"], rows)
+        lines += md_table(["run", "estimate", "omega0 (rad/s)", "b0", "x1 RMSE (rad)", "x2 RMSE (rad/s)",
+                           "samples"], rows)
     changes = [[n, f"{c.t:.3f}", c.node, c.name, str(c.value)]
                for n, r in zip(names, results, strict=True) for c in r.run.parameter_changes]
     lines += ["## Parameter changes (/parameter_events)", ""]
-    lines += _table(["run", "t (s)", "node", "parameter", "new value"], changes) if changes else ["none", ""]
+    header = ["run", "t (s)", "node", "parameter", "new value"]
+    lines += md_table(header, changes) if changes else ["none", ""]
     notes = [f"- {n}: {note}" for n, r in zip(names, results, strict=True)
              for note in (*r.run.notes, *skipped.get(n, []))]
     if notes:
@@ -205,7 +206,7 @@ def markdown(results: Sequence[Result], figs: dict[str, list[Path]], skipped: di
         lines += [line for p in figs.get(n, []) for line in (f"![{p.stem}]({p.name})", "")]
         if r.run.summary:
             lines += [f"Run summary of the plant ({r.run.topics.get('diagnostics', 'diagnostics')}):", ""]
-            lines += _table(["key", "value"], [[k, v] for k, v in r.run.summary.items()])
+            lines += md_table(["key", "value"], [[k, v] for k, v in r.run.summary.items()])
     return "\n".join(lines).rstrip("\n") + "\n"
 
 
