@@ -654,6 +654,11 @@ def paper_contradictions(duration: float = 10.0, window: float = 1.0) -> list[Ve
 
 
 # --- tables ------------------------------------------------------------------------------------------------
+def _printed(x: float | None) -> str:
+    """A value as the paper prints it."""
+    return "No Tracking" if x is None else f"{x:g}"
+
+
 def _cell(x: float | None, scale: float = 1.0) -> str:
     if x is None:
         return "No Tracking"
@@ -678,7 +683,7 @@ def sweep_table(results: Mapping[Run, dict[str, Any]], table: str) -> tuple[str,
     rows = []
     for coord in coords:
         paper = PAPER[table][coord]
-        rows.append([coord, "paper", *("" if v not in paper else _cell(paper[v]) for v in swept)])
+        rows.append([coord, "paper", *("" if v not in paper else _printed(paper[v]) for v in swept)])
         for preset in PRESETS:
             res = sweep(results, src, preset, name)
             if not res:
