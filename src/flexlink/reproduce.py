@@ -1009,33 +1009,14 @@ def write_report(rep: Reproduction, directory: Path | str) -> Path:
     out = Path(directory)
     out.mkdir(parents=True, exist_ok=True)
     figs: list[tuple[str, Path]] = []
-    for preset in PRESETS:
-        sweep3 = _series_runs(rep, "II", preset)
-        if sweep3:
-            curves = [(f"omega0 = {r.values['omega0']:g}", res["series"]) for r, res in sweep3]
-            figs.append(
-                (
-                    f"Fig. 3, {preset} set",
-                    _errors_figure(
-                        f"Fig. 3: the effect of omega0, robust ADRC, {preset} set",
-                        curves,
-                        out / f"fig3_{preset}.png",
-                    ),
-                )
-            )
-        sweep4 = _series_runs(rep, "IV", preset)
-        if sweep4:
-            curves = [(f"Ks = {r.values['Ks']:g}", res["series"]) for r, res in sweep4]
-            figs.append(
-                (
-                    f"Fig. 4, {preset} set",
-                    _errors_figure(
-                        f"Fig. 4: the effect of Ks, robust ADRC, {preset} set",
-                        curves,
-                        out / f"fig4_{preset}.png",
-                    ),
-                )
-            )
+    for preset in PRESETS:  # Figs. 3 and 4: the errors for a few values of the swept parameter
+        for fig_no, table, name, what in (("3", "II", "omega0", "omega0"), ("4", "IV", "Ks", "Ks")):
+            swept = _series_runs(rep, table, preset)
+            if swept:
+                curves = [(f"{name} = {r.values[name]:g}", res["series"]) for r, res in swept]
+                title = f"Fig. {fig_no}: the effect of {what}, robust ADRC, {preset} set"
+                path = _errors_figure(title, curves, out / f"fig{fig_no}_{preset}.png")
+                figs.append((f"Fig. {fig_no}, {preset} set", path))
     for table, number in (("V", None), ("VI", "7"), ("fig8", "8")):
         for r, res in _series_runs(rep, table):
             fig_no = number or ("5" if r.law == "robust_adrc" else "6")
