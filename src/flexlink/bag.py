@@ -35,6 +35,17 @@ GRAPH_TOPICS: dict[str, str] = {
     "diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
     "hardware_bridge/status": "flexlink_msgs/msg/BridgeStatus",
 }
+#: Published by only one kind of plant: a recording of the other kind leaves them out.
+SIM_ONLY, RIG_ONLY = ("/clock",), ("hardware_bridge/status",)
+
+
+def plant_topics(simulated: bool) -> dict[str, str]:
+    """GRAPH_TOPICS of a graph whose plant is simulated (flexlink_sim) or the hardware bridge: a
+    simulation's bag listed /hardware_bridge/status with 0 messages, a rig's /clock."""
+    skip = RIG_ONLY if simulated else SIM_ONLY
+    return {name: msgtype for name, msgtype in GRAPH_TOPICS.items() if name not in skip}
+
+
 #: Recorded besides the graph topics by `flexlink launch --record`.
 SYSTEM_TOPICS: dict[str, str] = {
     "/parameter_events": "rcl_interfaces/msg/ParameterEvent",

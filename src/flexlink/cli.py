@@ -185,10 +185,12 @@ def cmd_launch(args: argparse.Namespace) -> int:
 
         monitor = RunMonitor()  # subscribes before the nodes start, so the plant sees it when it waits
     if args.record is not None:
-        from flexlink.bag import GRAPH_TOPICS, SYSTEM_TOPICS
+        from flexlink.bag import SYSTEM_TOPICS, plant_topics
         from flexlink.ros.recorder import Recorder
 
-        recorder = Recorder(args.record, {**GRAPH_TOPICS, **SYSTEM_TOPICS}, compress=args.compress, gate=True)
+        simulated = any(n.name == graph.plant and n.package == "flexlink_sim" for n in graph.nodes)
+        topics = {**plant_topics(simulated), **SYSTEM_TOPICS}
+        recorder = Recorder(args.record, topics, compress=args.compress, gate=True)
     try:
         observers = int(monitor is not None) + int(recorder is not None)
         only = [n for n in (args.only or "").split(",") if n]

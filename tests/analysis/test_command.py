@@ -178,7 +178,7 @@ def test_report_marks_parameter_changes_and_law_switches(tmp_path, sim2, monkeyp
     def keep(fig, path):
         saved[path.name] = fig
 
-    monkeypatch.setattr(report_module, "_save", keep)
+    monkeypatch.setattr(report_module, "save_figure", keep)
     from flexlink.analysis import analyze
 
     report_module.figures(analyze(load_run(bag)), "marked", tmp_path)

@@ -57,6 +57,8 @@ def test_launch_record_counts_and_reports_no_loss(ros_env, tmp_path):
     assert done.returncode == 0, done.stderr
     assert "missing in total: 0" in done.stderr
     assert "/joint_states                    1001 of 1001 expected, 0 missing" in done.stderr
+    assert "/clock                           1001" in done.stderr  # gated on too: its first sample kept
+    assert "hardware_bridge/status" not in done.stderr  # a simulation's recording lists the sim's topics
     got = messages(bag, GRAPH)
     # every sample is in the bag; state 0 may appear twice, as the plant re-sends it until the loop closes
     assert all(1001 <= len(v) <= 1002 for v in got.values()), {t: len(v) for t, v in got.items()}

@@ -90,8 +90,10 @@ class Recorder(ObserverNode):
 
     An observer node (see flexlink.ros.observer), so it can record a graph started elsewhere. With
     ``gate`` (a launch whose plant counts this recorder among its ``min_subscribers``) joint_states is
-    subscribed last, once each of the control side's topics (GATED) has a publisher matched, so that time
-    starts only when the recorder hears them (the plant's own writers match with its joint_states).
+    subscribed last, once each of the control side's topics (GATED) and /clock, if recorded, has a
+    publisher matched, so that time starts only when the recorder hears them. The plant's other writers
+    match with its joint_states, but /clock is a topic of its own: on a slow machine its first sample went
+    out before the recorder's /clock reader had matched (1000 of 1001 recorded).
     """
 
     def __init__(
@@ -122,7 +124,7 @@ class Recorder(ObserverNode):
                 self._subscribe(name, msgtype)
         self._closed = False
         if held:
-            graph = [s for t, s in self._subscriptions.items() if graph_role(t) in GATED]
+            graph = [s for t, s in self._subscriptions.items() if graph_role(t) in GATED or t == "/clock"]
             self.when_matched(graph, lambda: [self._subscribe(n, m) for n, m in held.items()])
         self.start()
 
