@@ -348,6 +348,33 @@ def cmd_param(args: argparse.Namespace) -> int:
     return param_client.run(args.action, args.node, args.name, args.value, args.timeout, sys.stdout)
 
 
+def cmd_topic(args: argparse.Namespace) -> int:
+    from flexlink.ros import introspect as ti
+
+    out, spin = sys.stdout, args.spin_time
+    if args.action == "list":
+        return ti.topic_list(out, args.show_types, spin)
+    if args.action == "info":
+        return ti.topic_info(out, args.topic, args.verbose, spin)
+    if args.action == "echo":
+        return ti.topic_echo(out, args.topic, args.type, args.once, args.times, args.field,
+                             args.qos_reliability, args.timeout, spin)
+    if args.action in ("hz", "bw"):
+        ti.topic_rate(out, args.topic, args.action, args.window, args.duration, args.type,
+                      args.qos_reliability, spin)
+        return 0
+    return ti.topic_pub(out, args.topic, args.type, args.values, args.rate, args.once, args.times,
+                        args.qos_reliability, spin)
+
+
+def cmd_node(args: argparse.Namespace) -> int:
+    from flexlink.ros import introspect as ti
+
+    if args.action == "list":
+        return ti.node_list(sys.stdout, args.spin_time)
+    return ti.node_info(sys.stdout, args.node, args.spin_time)
+
+
 def cmd_bridge(args: argparse.Namespace) -> int:
     from flexlink.ros import bridge_client
 
@@ -452,6 +479,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
     p.set_defaults(func=cmd_simulate)
 
+    _topic_parser(sub)
+    _node_parser(sub)
+
     p = sub.add_parser("reproduce", help="the paper's Tables II-VI, Figs. 3-8 and 12 next to ours, verdicts")
     p.add_argument("what", nargs="*", choices=(*reproduce.WHAT, []), metavar="WHAT",
                    help=f"what to reproduce, among {', '.join(reproduce.WHAT)} (default: all)")
@@ -470,6 +500,52 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     p.set_defaults(func=cmd_stability)
     return parser
+
+
+def _topic_parser(sub: Any) -> None:
+    p = sub.add_parser("topic", help="the running graph's topics, as ros2 topic (list info echo hz bw pub)")
+    actions = p.add_subparsers(dest="action", required=True)
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("--spin-time", type=float, default=5.0, help="s to wait for discovery (default 5)")
+    qos = argparse.ArgumentParser(add_help=False)
+    qos.add_argument("--qos-reliability", choices=("reliable", "best_effort"), default="reliable")
+    a = actions.add_parser("list", parents=[common], help="the topics and (-t) their types")
+    a.add_argument("-t", "--show-types", action="store_true")
+    a = actions.add_parser("info", parents=[common], help="type, publishers and subscriptions of a topic")
+    a.add_argument("topic")
+    a.add_argument("-v", "--verbose", action="store_true", help="each endpoint: node, QoS")
+    a = actions.add_parser("echo", parents=[common, qos], help="print the messages as YAML")
+    a.add_argument("topic")
+    a.add_argument("type", nargs="?", help="pkg/msg/Name (default: the type the publishers offer)")
+    a.add_argument("--once", action="store_true", help="one message, then exit")
+    a.add_argument("--times", type=_positive_int, default=0, help="this many messages, then exit")
+    a.add_argument("--field", help="print only this field, e.g. position or header.stamp")
+    a.add_argument("--timeout", type=float, help="with --once/--times: give up after this many s (exit 2)")
+    for action, text in (("hz", "receive rate"), ("bw", "bandwidth")):
+        a = actions.add_parser(action, parents=[common, qos], help=f"{text} over a window, each second")
+        a.add_argument("topic")
+        a.add_argument("type", nargs="?", help="pkg/msg/Name (default: the type the publishers offer)")
+        a.add_argument("-w", "--window", type=_positive_int, default=10000, help="messages (default 10000)")
+        a.add_argument("--duration", type=float, help="stop after this many s and print the last figures")
+    a = actions.add_parser("pub", parents=[common, qos], help="publish a message from YAML")
+    a.add_argument("topic")
+    a.add_argument("type", help="pkg/msg/Name, e.g. std_msgs/msg/Float64")
+    a.add_argument("values", nargs="?", default="", help="YAML, e.g. '{data: 0.5}'")
+    a.add_argument("-r", "--rate", type=float, default=1.0, help="Hz (default 1)")
+    a.add_argument("-1", "--once", action="store_true", help="one message, then exit")
+    a.add_argument("-t", "--times", type=_positive_int, default=0, help="this many messages, then exit")
+    p.set_defaults(func=cmd_topic)
+
+
+def _node_parser(sub: Any) -> None:
+    p = sub.add_parser("node", help="nodes of the running graph, as ros2 node (list, info)")
+    actions = p.add_subparsers(dest="action", required=True)
+    for action, text in (("list", "the nodes"), ("info", "a node's publishers, subscribers and services")):
+        a = actions.add_parser(action, help=text)
+        a.add_argument("--spin-time", type=float, default=5.0, help="s to wait for discovery (default 5)")
+        if action == "info":
+            a.add_argument("node", help="node name, e.g. /controller")
+    p.set_defaults(func=cmd_node)
 
 
 def _positive_int(text: str) -> int:
