@@ -94,6 +94,7 @@ CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (
 )
 READ_ONLY = ("model.modes", "h")
 OBSERVER_RESTART = 100  # periods: a longer gap restarts computed torque's state observer
+CLOCK_DOMAIN_NS = 86_400 * 10**9  # inputs a day apart: different clocks, not a late node
 
 
 def law_values(law: str, values: dict) -> dict:
@@ -141,6 +142,8 @@ class ControllerNode(Node):
         self._observer: StateObserver | None = None  # computed torque's, built at its first sample
         self._observed_ns = 0
         self.stale_count = 0
+        self.clock_mismatches = 0  # samples whose inputs came from different clocks (see _clock_mismatch)
+        self._mismatch_ns = -1
         self._inputs: dict[str, tuple | None] = {"estimate": None, "reference": None, "joint_states": None}
         self._done_ns = -1  # newest stamp a command was published for
         self._cmd_pub = self.create_publisher(Float64, "torque_command", CONTROL_QOS)
@@ -208,7 +211,11 @@ class ControllerNode(Node):
         if len(stamps) == 1 and max(stamps) > self._done_ns:
             self._compute(max(stamps))
         elif check_stale:
-            self._check_stale(self._inputs["joint_states"][0])
+            ns = self._inputs["joint_states"][0]
+            if max(stamps | {ns}) - min(stamps | {ns}) > CLOCK_DOMAIN_NS:
+                self._clock_mismatch(needed, ns)
+            else:
+                self._check_stale(ns)
 
     def _compute(self, ns: int) -> None:
         est, ref, js = (self._inputs[n] for n in ("estimate", "reference", "joint_states"))
@@ -230,6 +237,24 @@ class ControllerNode(Node):
             periods = 1
         self._observed_ns = sample.ns
         return self._observer.update(sample.q[0], sample.tau, max(periods, 1))
+
+    def _clock_mismatch(self, needed: list[tuple[str, tuple | None]], ns: int) -> None:
+        """Inputs a day or more apart are not late: their stamps come from different clocks (a node on
+        system time next to a lockstep plant's /clock). Said as such, with the fix, counted, and answered
+        with zero torque (stale), as a stale input is: "estimate is 1797354588 s old" hid the cause."""
+        if ns == self._mismatch_ns:  # answered (the two clocks' stamps do not order: not _done_ns)
+            return
+        self._mismatch_ns = ns
+        self.clock_mismatches += 1
+        stamps = ", ".join(f"{name} at {entry[0] * 1e-9:.3f} s" for name, entry in needed if entry)
+        self.get_logger().error(
+            f"clock-domain mismatch: inputs stamped years apart ({stamps}): some nodes run on simulation "
+            "time (/clock of a lockstep plant), others on system time. Start every node next to a lockstep "
+            "plant with use_sim_time:=true (flexlink launch does), or run the plant with mode:=realtime; "
+            "commanding zero torque", throttle_duration_sec=5.0)
+        zero = ControlOutput(self.law.name, 0.0, 0.0, 0.0, 0.0, False, 0.0)
+        self._cmd_pub.publish(Float64(data=0.0))
+        self._status_pub.publish(controller_status(ns, zero, True))
 
     def _check_stale(self, ns: int) -> None:
         """Command zero torque, stamped ``ns``, if a needed input is older than stale_timeout at ``ns``."""

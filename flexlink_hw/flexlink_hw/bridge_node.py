@@ -46,7 +46,7 @@ from flexlink.hw.bridge import CORE_PARAMS, Bridge, Frame, make_bridge
 from flexlink.hw.rig import Conversions
 from flexlink.hw.safety import Limits, SafetyError
 from flexlink.params import ParamSpec
-from flexlink.ros.convert import header, joint_names, joint_state
+from flexlink.ros.convert import header, joint_names, joint_state, summary_values
 from flexlink.ros.executor import newest_only, superseded
 from flexlink.ros.node_main import run_node
 from flexlink.ros.params import declare_specs
@@ -208,7 +208,7 @@ class BridgeNode(Node):
             if final is not None:
                 self._publish(final)  # the last status says 0 V, disarmed
             self.phase = "done"
-            self.get_logger().info("run summary " + json.dumps(self.summary()))
+            self.get_logger().info("run summary " + json.dumps(summary_values(self.summary())))
             if not self.done.done():
                 self.done.set_result(code)
 

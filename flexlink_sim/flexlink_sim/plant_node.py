@@ -57,7 +57,15 @@ from flexlink.hw.rig import C2_SRV02
 from flexlink.model.arm import ARM_PARAMS, ArmParameters
 from flexlink.model.plant import Plant
 from flexlink.params import ParamSpec
-from flexlink.ros.convert import header, joint_names, joint_state, seconds_to_ns, to_ns, to_time
+from flexlink.ros.convert import (
+    header,
+    joint_names,
+    joint_state,
+    seconds_to_ns,
+    summary_values,
+    to_ns,
+    to_time,
+)
 from flexlink.ros.executor import newest_only, superseded
 from flexlink.ros.node_main import run_node
 from flexlink.ros.params import declare_specs
@@ -376,7 +384,7 @@ class PlantNode(Node):
             return
         self.phase = "done"
         self._waiting = False
-        summary = self.summary()
+        summary = summary_values(self.summary())
         self.get_logger().info("run summary " + json.dumps(summary))
         status = DiagnosticStatus(
             level=DiagnosticStatus.OK if code == 0 else DiagnosticStatus.ERROR, name=self.get_name(),

@@ -320,13 +320,15 @@ def _bag_record(args: argparse.Namespace) -> int:
     if args.all:
         topics = known
     else:
-        unknown = [t for t in args.topics if t not in known]
+        # absolute names as ros2 bag record takes them (/torque_command), or the graph's relative ones
+        names = {**{"/" + t.lstrip("/"): t for t in known}, **{t: t for t in known}}
+        unknown = [t for t in args.topics if t not in names]
         if not args.topics or unknown:
             raise ParameterError(
-                f"bag record: name topics from {', '.join(known)} or use --all"
+                f"bag record: name topics from {', '.join('/' + t.lstrip('/') for t in known)} or use --all"
                 + (f" (unknown: {', '.join(unknown)})" if unknown else "")
             )
-        topics = {t: known[t] for t in args.topics}
+        topics = {names[t]: known[names[t]] for t in args.topics}
     out = args.output or time.strftime("bags/%Y%m%d-%H%M%S_record")
     recorder = Recorder(out, topics, compress=args.compress)
     stop = threading.Event()

@@ -101,6 +101,21 @@ def test_stale_input_commands_zero_torque_and_is_flagged_until_fresh_inputs_retu
     assert node.stale_count == 1
 
 
+@pytest.mark.parametrize("state_ns", [1_797_354_588 * 10**9, 1 * MS])  # state on system time, or the others
+def test_inputs_from_different_clocks_are_named_a_clock_domain_mismatch(ros, ctl, state_ns):
+    """A node on system time next to a lockstep plant: stamps decades apart, not a late input."""
+    node, io = ctl
+    rosout = ros.rosout()
+    other = 1_797_354_588 * 10**9 if state_ns == 1 * MS else 2 * MS
+    io.send(other, js=False, clock=False)  # estimate and reference on one clock: a command
+    assert not io.status_number(1).stale
+    io.send(state_ns, est=None, ref=None, clock=False)  # the state on the other
+    status = io.status_number(2)
+    assert status.stale and status.tau == 0.0 and to_ns(status.header.stamp) == state_ns
+    error = ros.wait_for(lambda: [m.msg for m in rosout.snapshot() if "clock-domain mismatch" in m.msg])
+    assert "use_sim_time:=true" in error[0] and node.clock_mismatches == 1 and node.stale_count == 0
+
+
 def test_law_switch_hands_the_torque_over_without_a_step(ros, ctl):
     node, io = ctl
     assert ros.set_param("controller", "switch_samples", 4).successful

@@ -93,9 +93,9 @@ def test_recorder_killed_with_sigkill_leaves_the_complete_chunks_readable(ros_en
 def test_play_while_recording_reproduces_payloads_and_order(ros_env, tmp_path):
     again = tmp_path / "again"
     topics = sorted(GRAPH - {"/clock"})
-    rec = Proc(
-        [flexlink_path(), "bag", "record", *[t.lstrip("/") for t in topics], "-o", str(again)], ros_env
-    )
+    # absolute names as ros2 bag record takes them, and the graph's relative ones
+    names = [topics[0], *(t.lstrip("/") for t in topics[1:])]
+    rec = Proc([flexlink_path(), "bag", "record", *names, "-o", str(again)], ros_env)
     try:
         rec.wait_for_line("recording", timeout=60)
         played = subprocess.run(

@@ -73,6 +73,12 @@ def ns_to_seconds(ns: int) -> float:
     return ns / _NS
 
 
+def summary_values(summary: dict) -> dict:
+    """A run summary for people: floats to 4 significant digits (a summary printed 16-digit floats, the
+    last ten of them noise); counts and strings as they are."""
+    return {k: float(f"{v:.4g}") if isinstance(v, float) else v for k, v in summary.items()}
+
+
 def header(ns: int) -> Header:
     """std_msgs/Header stamped ``ns`` nanoseconds."""
     return Header(stamp=to_time(ns))
