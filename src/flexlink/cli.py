@@ -345,6 +345,8 @@ def cmd_param(args: argparse.Namespace) -> int:
 
     if args.action in ("get", "set", "describe") and args.name is None:
         raise ParameterError(f"param {args.action}: needs a parameter NAME")
+    if args.action == "load" and args.name is None:
+        raise ParameterError("param load: needs a parameter FILE (YAML, as param dump writes)")
     if args.action == "set" and args.value is None:
         raise ParameterError("param set: needs a VALUE")
     return param_client.run(args.action, args.node, args.name, args.value, args.timeout, sys.stdout)
@@ -446,10 +448,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     register_analyze(sub)
 
-    p = sub.add_parser("param", help="list, get, set or describe a node's parameters, as ros2 param")
-    p.add_argument("action", choices=("list", "get", "set", "describe"))
+    p = sub.add_parser("param", help="list, get, set, describe, dump, load parameters, as ros2 param")
+    p.add_argument("action", choices=("list", "get", "set", "describe", "dump", "load"))
     p.add_argument("node", help="node name, e.g. /controller")
-    p.add_argument("name", nargs="?")
+    p.add_argument("name", nargs="?", help="the parameter (get, set, describe) or the file (load)")
     p.add_argument("value", nargs="?", help="parsed as YAML, as ros2 param set does (1 int, 1.0 double)")
     p.add_argument("--timeout", type=float, default=5.0, help="seconds to wait for the node (default 5)")
     p.set_defaults(func=cmd_param)

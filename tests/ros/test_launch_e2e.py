@@ -66,7 +66,7 @@ def test_ctrl_c_or_sigterm_stops_every_node_and_closes_the_bag(ros_env, tmp_path
     assert (bag / "metadata.yaml").exists()  # closed properly although the run was cut short
 
 
-def test_param_cli_lists_gets_sets_and_refuses_on_a_running_node(ros_env):
+def test_param_cli_lists_gets_sets_and_refuses_on_a_running_node(ros_env, tmp_path):
     def param(*args: str):
         # each call is a new process that must discover the node first: seconds on a loaded CI machine
         return flexlink("param", *args, "--timeout", "30", env=ros_env, timeout=120)
@@ -88,6 +88,27 @@ def test_param_cli_lists_gets_sets_and_refuses_on_a_running_node(ros_env):
         assert param("get", "/controller", "Ks").stdout.strip() == "Double value is: 2.0"
         bad_law = param("set", "/controller", "law", "pid")
         assert bad_law.returncode == 1 and "pid" in bad_law.stderr
+        # describe as ros2 param describe: type, range, read-only
+        ks = param("describe", "/controller", "Ks").stdout
+        assert "Type: double" in ks and "Min value: 0.0" in ks and "Read only" not in ks
+        assert "Read only: true" in param("describe", "/controller", "h").stdout
+        # dump -> a parameter file that loads back (read-only ones skipped where unchanged)
+        dumped = param("dump", "/controller")
+        values = yaml.safe_load(dumped.stdout)["/controller"]["ros__parameters"]
+        assert values["Ks"] == 2.0 and values["model"]["Mc"] == 0.3  # dotted names nested, as ros2 does
+        path = tmp_path / "controller.yaml"
+        path.write_text(dumped.stdout.replace("Ks: 2.0", "Ks: 3.0"))
+        loaded = param("load", "/controller", str(path))
+        assert loaded.returncode == 0 and "Set parameter Ks successful" in loaded.stdout, loaded.stderr
+        assert param("get", "/controller", "Ks").stdout.strip() == "Double value is: 3.0"
+        # a bad file changes nothing: all or none
+        path.write_text("/controller:\n  ros__parameters:\n    Ks: 4.0\n    lambda: -1.0\n")
+        refused = param("load", "/controller", str(path))
+        assert refused.returncode == 1 and "lambda" in refused.stderr and "nothing set" in refused.stderr
+        assert param("get", "/controller", "Ks").stdout.strip() == "Double value is: 3.0"
+        path.write_text("/controller:\n  ros__parameters:\n    h: 0.002\n")
+        fixed = param("load", "/controller", str(path))
+        assert fixed.returncode == 1 and "read-only parameter(s) h" in fixed.stderr
     finally:
         node.kill()
 

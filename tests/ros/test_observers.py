@@ -122,8 +122,8 @@ def _holds_joint_states_until(probe: Node, observer_topic: str, gated: tuple[str
 
 def test_a_gated_recorder_subscribes_joint_states_after_the_control_topics_match(probe, tmp_path):
     recorder = Recorder(tmp_path / "bag", GRAPH_TOPICS, gate=True)
-    try:
-        _holds_joint_states_until(probe, "/controller/status", GATED)
+    try:  # /clock too when it is recorded: a simulation's first /clock sample was lost otherwise
+        _holds_joint_states_until(probe, "/controller/status", (*GATED, "/clock"))
     finally:
         recorder.close()
 

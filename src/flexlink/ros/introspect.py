@@ -236,7 +236,9 @@ class Graph:
         if given:
             return message_type(given)
         name = self.resolve(topic)
-        types = self.until(lambda: self.topics().get(name)) and self.settled(lambda: self.topics().get(name))
+        types = self.until(lambda: self.topics().get(name)) and self.settled(
+            lambda: self.topics().get(name), quiet=1.0
+        )  # a second publisher's type may come later
         if not types:
             known = ", ".join(sorted(self.topics())) or "none"
             raise IntrospectError(
@@ -290,8 +292,9 @@ def topic_info(out: TextIO, topic: str, verbose: bool = False, spin_time: float 
                 f"topic {name!r} not found within {spin_time:g} s; topics: "
                 f"{', '.join(sorted(g.topics())) or 'none'}"
             )
-        pubs, subs = g.settled(lambda: (g.node.get_publishers_info_by_topic(name),
-                                        g.node.get_subscriptions_info_by_topic(name)))
+        pubs, subs = g.settled(
+            lambda: (g.node.get_publishers_info_by_topic(name), g.node.get_subscriptions_info_by_topic(name))
+        )
         print(f"Type: {', '.join(types)}", file=out)
         for label, infos in (("Publisher", pubs), ("Subscription", subs)):
             print(f"{label} count: {len(infos)}", file=out)

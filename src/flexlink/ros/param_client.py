@@ -8,10 +8,11 @@ array, anything else a string.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from typing import Any, TextIO
 
 import rclpy
+import yaml
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
@@ -19,7 +20,7 @@ from rclpy.parameter import Parameter, get_parameter_value, parameter_value_to_p
 from rclpy.parameter_client import AsyncParameterClient
 from rclpy.task import Future
 
-from flexlink.errors import FlexlinkError
+from flexlink.errors import FlexlinkError, ParameterError
 
 RESEND_S = 1.0  # s before the first resend of an unanswered request (then doubling)
 
@@ -100,12 +101,81 @@ class ParamClient:
             raise ParamError(f"parameter {name!r} is not set on {self.remote!r}")
         return _TYPE_NAMES.get(values[0].type, str(values[0].type)), parameter_value_to_python(values[0])
 
-    def describe(self, name: str) -> str:
-        return (
-            self._result(lambda: self._client.describe_parameters([name]), "describe_parameters")
-            .descriptors[0]
-            .description
+    def descriptors(self, names: list[str]) -> list[Any]:
+        return list(
+            self._result(lambda: self._client.describe_parameters(names), "describe_parameters").descriptors
         )
+
+    def describe(self, name: str) -> str:
+        """What `ros2 param describe` prints: type, description, constraints (range, read-only)."""
+        d = self.descriptors([name])[0]
+        if d.type == 0:
+            raise ParamError(f"parameter {name!r} is not declared on {self.remote!r}")
+        lines = [
+            f"Parameter name: {name}",
+            f"  Type: {_TYPE_NAMES.get(d.type, str(d.type)).lower()}",
+            f"  Description: {d.description}",
+            "  Constraints:",
+        ]
+        if d.read_only:
+            lines.append("    Read only: true")
+        for r in (*d.floating_point_range, *d.integer_range):
+            lines += [f"    Min value: {r.from_value}", f"    Max value: {r.to_value}"]
+            if r.step:
+                lines.append(f"    Step: {r.step}")
+        if d.additional_constraints:
+            lines.append(f"    Additional constraints: {d.additional_constraints}")
+        return "\n".join(lines)
+
+    def values(self, names: list[str]) -> dict[str, Any]:
+        got = self._result(lambda: self._client.get_parameters(names), "get_parameters").values
+        return {n: parameter_value_to_python(v) for n, v in zip(names, got, strict=True) if v.type != 0}
+
+    def dump(self) -> str:
+        """The node's parameters as a parameter file (`ros2 param dump`): {node: {ros__parameters: ...}}."""
+        nested: dict[str, Any] = {}
+        for name, value in self.values(self.list()).items():  # dotted names nested, as ros2 writes them
+            *parents, leaf = name.split(".")
+            level = nested
+            for part in parents:
+                level = level.setdefault(part, {})
+            level[leaf] = value
+        return yaml.safe_dump({self.remote: {"ros__parameters": nested}}, sort_keys=True)
+
+    def load(self, text: str, source: str) -> list[str]:
+        """Set the parameters of a parameter file (the node's key, or ``/**``) in one atomic request: all
+        or none. Read-only ones are skipped where they hold the file's value already (a dump loads back);
+        a different read-only value refuses the whole file. Returns the names set."""
+        try:
+            data = yaml.safe_load(text)
+        except yaml.YAMLError as exc:
+            raise ParameterError(f"{source}: not YAML: {exc}") from None
+        keys = [
+            k for k in (self.remote, self.remote.lstrip("/"), "/**") if isinstance(data, dict) and k in data
+        ]
+        if not keys or not isinstance(data[keys[0]], dict) or "ros__parameters" not in data[keys[0]]:
+            raise ParamError(f"{source}: no '{self.remote}: ros__parameters:' (or '/**') section")
+        wanted = _flatten(data[keys[0]]["ros__parameters"] or {})
+        names = sorted(wanted)
+        described = dict(zip(names, self.descriptors(names), strict=True))
+        unknown = [n for n in names if described[n].type == 0]
+        if unknown:
+            raise ParamError(f"{source}: {self.remote} has no parameter(s) {', '.join(unknown)}; nothing set")
+        current = self.values(names)
+        fixed = [n for n in names if described[n].read_only]
+        changed = [n for n in fixed if current.get(n) != wanted[n]]
+        if changed:
+            raise ParamError(
+                f"{source}: read-only parameter(s) {', '.join(changed)} differ from the node's "
+                "(set at start-up only); nothing set"
+            )
+        todo = [Parameter(n, value=wanted[n]) for n in names if n not in fixed]
+        result = self._result(
+            lambda: self._client.set_parameters_atomically(todo), "set_parameters_atomically"
+        )
+        if not result.result.successful:
+            raise ParamError(f"{source}: refused by {self.remote}: {result.result.reason}; nothing set")
+        return [p.name for p in todo]
 
     def set(self, name: str, text: str) -> None:
         """Set ``name`` from its command-line text; a refusal raises ParamError with the node's reason."""
@@ -116,6 +186,17 @@ class ParamClient:
             raise ParamError(
                 f"setting {name} on {self.remote!r} failed: {result.reason or 'no reason given'}"
             )
+
+
+def _flatten(values: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    """Nested parameter-file mappings to dotted names (``model: {Mc: 1}`` -> ``model.Mc``), as rclpy does."""
+    out: dict[str, Any] = {}
+    for k, v in values.items():
+        if isinstance(v, dict):
+            out.update(_flatten(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
 
 
 def run(action: str, node: str, name: str | None, value: str | None, timeout: float, out: TextIO) -> int:
@@ -135,5 +216,15 @@ def run(action: str, node: str, name: str | None, value: str | None, timeout: fl
             print("Set parameter successful", file=out)
         elif action == "describe":
             assert name is not None
-            print(f"Parameter name: {name}\n  Description: {client.describe(name)}", file=out)
+            print(client.describe(name), file=out)
+        elif action == "dump":
+            print(client.dump(), end="", file=out)
+        elif action == "load":
+            assert name is not None  # the file
+            try:
+                text = open(name).read()
+            except OSError as exc:
+                raise ParameterError(f"param load: cannot read {name}: {exc.strerror}") from None
+            for param in client.load(text, name):
+                print(f"Set parameter {param} successful", file=out)
     return 0
