@@ -118,4 +118,7 @@ def test_killing_the_controller_mid_move_shows_zero_volts_in_the_recorded_status
     assert first.command_age <= TIMEOUT + PERIOD + 2 * H + late, first
     log = tmp_path / "launch.log"  # the nodes' output, to see what else stopped the motor
     log.write_text("".join(proc.lines))
-    assert first.watchdog_expired or first is statuses[-1], f"{first}; see {log}"
+    # or, on a starved machine (2026-12-18: the VM 3-4x slower), the bridge's own loop stalled past the
+    # card's watchdog (400 samples missed) and the card put 0 V itself: a latched fault, as on the Q8
+    board = first.fault.startswith("the board watchdog expired")
+    assert first.watchdog_expired or board or first is statuses[-1], f"{first}; see {log}"
