@@ -38,7 +38,10 @@ class ParamSpec:
                 raise ParameterError(f"{self.name}: expected true or false, got {value!r}")
             return value
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ParameterError(f"{self.name}: expected a number, got {value!r}")
+            hint = ""
+            if isinstance(value, str) and value.strip().lower().lstrip("+-.") in ("nan", "inf", "infinity"):
+                hint = " (YAML spells them .nan and .inf; a non-finite value is refused anyway)"
+            raise ParameterError(f"{self.name}: expected a number, got {value!r}{hint}")
         if isinstance(self.default, int):
             if not float(value).is_integer():
                 raise ParameterError(f"{self.name}: expected an integer, got {value!r}")

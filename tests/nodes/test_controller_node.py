@@ -186,6 +186,7 @@ def test_lambda_is_the_core_lam_and_retuned_gains_act_at_the_next_sample(ros, ct
     ("b_min", 60.0, "b_min must be <= b_max"),
     ("law", "pid", "'pid' is not one of robust_adrc, ladrc, computed_torque"),
     ("Ks", "fast", "Ks: expected a number"),
+    ("Ks", "nan", "got 'nan' (YAML spells them .nan and .inf"),  # `param set controller Ks nan`: a string
     ("q0", 1.0, "undeclared"),  # a trajectory parameter: rclpy refuses (its message omits the name)
 ])
 def test_refused_changes_say_why_and_change_nothing(ros, ctl, name, value, reason):

@@ -42,6 +42,17 @@ def test_a_refused_start_up_value_exits_2_with_the_reason(ros):
              what="the reason on the output")
 
 
+@pytest.mark.parametrize("arg, line", [
+    ("Ks:=-1.0", "refused parameters: Ks: out of range Min: 0.0, Max: inf, value: -1.0\n"),
+    ("lambda:=0.0", "refused parameters: lambda: must be > 0 1/s, got 0.0\n"),
+])
+def test_a_start_up_refusal_reads_name_reason_without_rclpys_wrapping(ros, arg, line):
+    """It read "Invalid parameter value (-1) for parameter. Reason: ...: Ks"."""
+    proc = ros.start("flexlink_control", "controller", "-p", arg)
+    assert proc.popen.wait(timeout=ros.timeout) == 2
+    ros.wait_for(lambda: line in proc.lines, timeout=10.0, what=f"{line!r} on the output")
+
+
 def test_four_processes_close_the_lockstep_loop_and_the_plant_ends_the_run(ros):
     states = ros.recorder(JointState, "joint_states")
     nodes = [ros.start("flexlink_control", exe, "-p", "use_sim_time:=true")

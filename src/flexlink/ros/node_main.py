@@ -53,6 +53,17 @@ def flush_publishers(node: Node, timeout: float = FLUSH_TIMEOUT) -> bool:
     return acked
 
 
+def _refusal(err: Exception) -> str:
+    """rclpy's start-up refusal without its wrapping: "Invalid parameter value (-1.0) for parameter. Reason:
+    Parameter Ks out of range ...: Ks" -> "Ks: out of range Min: 0.0, Max: inf, value: -1.0"."""
+    text = str(err)
+    if not isinstance(err, InvalidParameterValueException) or "Reason: " not in text:
+        return text
+    reason, _, name = text.split("Reason: ", 1)[1].rpartition(": ")  # rclpy appends ": NAME"
+    reason = reason.removeprefix(f"Parameter {name} ")
+    return reason if reason.startswith(f"{name}:") else f"{name}: {reason}"
+
+
 def run_node(node_factory: Callable[[], Node], args: Sequence[str] | None = None) -> int:
     """Run one node in its own process until shutdown and return the exit code (see :func:`run_nodes`)."""
     return run_nodes([node_factory], args)
@@ -98,7 +109,7 @@ def run_nodes(node_factories: Sequence[Callable[[], Node]], args: Sequence[str] 
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (ParameterError, InvalidParameterValueException, InvalidParameterTypeException) as err:
-        print(f"refused parameters: {err}", file=sys.stderr)
+        print(f"refused parameters: {_refusal(err)}", file=sys.stderr)
         code = 2
     except CallbackError as err:
         traceback.print_exception(err.__cause__ or err, file=sys.stderr)
