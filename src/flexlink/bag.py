@@ -151,9 +151,11 @@ def open_reader(path: Path | str) -> Reader:
     if not path.exists():
         raise BagError(f"{path}: no such bag")
     if path.is_dir() and not (path / "metadata.yaml").exists():
+        if not any(path.glob("*.mcap")):  # nothing to recover: say so, not "bag info recovers it"
+            raise BagError(f"{path}: not a bag (no metadata.yaml and no .mcap file)")
         raise BagError(
-            f"{path}: missing metadata.yaml (not a bag, or the recorder was killed before closing "
-            f"it: `flexlink bag info {path}` recovers what is readable)"
+            f"{path}: missing metadata.yaml (the recorder was killed before closing it: "
+            f"`flexlink bag info {path}` recovers what is readable)"
         )
     try:
         reader = Reader(path)

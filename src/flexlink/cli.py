@@ -277,7 +277,12 @@ def _bag_info(path: str, recover_to: str | None) -> int:
                 f"bag:       {root}\nstorage:   {meta['storage_identifier']} (rosbag2 version "
                 f"{meta['version']}, compression {compression})"
             )
-            print(f"duration:  {reader.duration * 1e-9:.3f} s from {reader.start_time * 1e-9:.6f}")
+            start = reader.start_time * 1e-9
+            utc = time.strftime("%Y-%m-%d %H:%M:%S", time.gmtime(start))
+            # rosbag2's timestamps are receive times: wall clock, also for a lockstep run, whose simulated
+            # time is in the message stamps (flexlink analyze)
+            print(f"recorded:  {reader.duration * 1e-9:.3f} s of wall-clock receive time, from {utc} UTC "
+                  f"({start:.6f} s since the epoch)")
             print(f"messages:  {reader.message_count}")
             for conn in sorted(reader.connections, key=lambda c: c.topic):
                 print(f"  {conn.topic:<28} {conn.msgcount:>8}  {conn.msgtype}")
@@ -586,6 +591,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("flexlink: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # `flexlink bag info B | head`: the reader left; no traceback, as other tools
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # the exit flush must not raise again
+        return 141
     except (ParameterError, InputError) as exc:
         print(f"flexlink: error: {exc}", file=sys.stderr)
         return 2

@@ -221,7 +221,7 @@ def test_a_required_topic_absent_is_refused(capsys, tmp_path, sim2):
 
 
 @pytest.mark.parametrize("make, message", [
-    (lambda d: d, "missing metadata.yaml"),
+    (lambda d: d, "not a bag (no metadata.yaml and no .mcap file)"),  # not "bag info recovers it"
     (lambda d: (d / "notes.txt").write_text("hello") and d / "notes.txt", "not a readable rosbag2 bag"),
     (lambda d: (d / "metadata.yaml").write_text("a: [") and d, "not a readable rosbag2 bag"),
     (lambda d: d / "absent", "no such bag"),
@@ -309,3 +309,15 @@ def test_the_installed_command_prints_json_alone_on_stdout(tmp_path):
                              timeout=120)
     assert missing.returncode == 2 and missing.stdout == ""
     assert missing.stderr.startswith("flexlink: error: ") and "no such bag" in missing.stderr
+
+
+def test_bag_info_says_which_time_it_prints_and_a_closed_pipe_is_no_traceback(bag10):
+    """It printed "duration: 23.6 s from 1797354588.1" for a 10 s simulated run: receive time, unlabelled."""
+    flexlink = str(Path(sys.executable).with_name("flexlink"))
+    done = subprocess.run([flexlink, "bag", "info", str(bag10)], capture_output=True, text=True, timeout=60)
+    recorded = next(line for line in done.stdout.splitlines() if line.startswith("recorded:"))
+    assert "s of wall-clock receive time, from " in recorded and " UTC (" in recorded
+    reader_gone = subprocess.Popen([flexlink, "bag", "info", str(bag10)], stdout=subprocess.PIPE,
+                                   stderr=subprocess.PIPE, text=True)
+    reader_gone.stdout.close()  # the reader is gone before the first line: every write is EPIPE
+    assert reader_gone.wait(timeout=60) == 141 and "Traceback" not in reader_gone.stderr.read()
