@@ -154,11 +154,15 @@ def test_a_topic_with_several_types_asks_for_one(graph_env):
     try:
         for p in pubs:
             p.wait_for_line("beginning loop", timeout=60)
-        both = "/flexlink_two [std_msgs/msg/Float64, std_msgs/msg/String]"
-        for _ in range(30):  # until this process's graph has seen both publishers (discovery, not a sleep)
-            if both in cli(graph_env, "topic", "list", "-t"):
+        # each echo is a new process whose discovery may see one publisher first (it then prints that type's
+        # message): asked again until it has seen both, which it must report as an error
+        for _ in range(20):
+            done = flexlink("topic", "echo", "/flexlink_two", "--once", "--spin-time", "10", env=graph_env,
+                            timeout=120)
+            if done.returncode != 0:
                 break
-        err = cli(graph_env, "topic", "echo", "/flexlink_two", "--once", "--spin-time", "10", code=2)
+        assert done.returncode == 2 and "Traceback" not in done.stderr, done.stdout + done.stderr
+        err = done.stderr
         assert "has several types" in err and "std_msgs/msg/Float64" in err and "std_msgs/msg/String" in err
     finally:
         for p in pubs:

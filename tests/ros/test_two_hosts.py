@@ -70,7 +70,12 @@ def test_bridge_and_control_on_two_hosts_survive_a_cut_link(two_hosts, ros_env, 
     stamp = [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in st]
     before = [m for m, t in zip(st, stamp, strict=True) if t < cut]
     assert any(m.armed and m.voltage_applied != 0.0 for m in before), "the loop never closed across the link"
-    trip = next(i for i in range(1, len(st)) if stamp[i] >= cut and st[i - 1].armed and not st[i].armed)
+    # the last disarm while the link was down: on a starved machine a command timeout can trip the bridge just
+    # as the link goes down and the commands still in flight re-arm it, before the cut takes hold
+    down = [i for i in range(1, len(st)) if cut <= stamp[i] < restored]
+    trips = [i for i in down if st[i - 1].armed and not st[i].armed]
+    assert trips, "the bridge never dropped to 0 V while the link was down"
+    trip = trips[-1]
     assert st[trip].command_age * 1e3 <= COMMAND_TIMEOUT_MS + 2.0
     rearm = next((i for i in range(trip, len(st)) if st[i].armed), None)
     assert rearm is not None, "not re-armed after the link came back"
