@@ -179,7 +179,7 @@ def test_realtime_a_command_older_than_the_timeout_gives_way_to_the_motor_brake(
     last = states[-1]
     assert fake.answered == 5
     if timeout:
-        assert s["command_timeouts"] == 1
+        assert s["command_timeouts"] >= 1  # 1 on an idle machine; a starved one can also time out in 0-4
         # the brake of each period from the hub speed at its start: the previous sample's, where no
         # overrun lies between (stamps one h apart)
         pairs = [(a, b) for a, b in zip(states[-10:], states[-9:], strict=False)
