@@ -28,16 +28,27 @@ _PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
 
 
 _hung_up = False  # SIGHUP came: the launcher (or the terminal) is gone
+_stopped = False  # SIGINT, SIGTERM or SIGHUP came
 
 
 def _interrupt(signum: int, _frame: object) -> None:
+    global _stopped
+    _stopped = True
     raise KeyboardInterrupt(f"signal {signum}")
 
 
 def _hangup(signum: int, _frame: object) -> None:
-    global _hung_up
-    _hung_up = True
+    global _hung_up, _stopped
+    _hung_up = _stopped = True
     raise KeyboardInterrupt(f"signal {signum}: hangup (the launcher or the terminal is gone)")
+
+
+def stop_requested() -> bool:
+    """True once a stop signal came. pybind11 turns a KeyboardInterrupt raised while it converts a call's
+    arguments (rclpy's take_message) into "RuntimeError: Unable to convert call argument '0' to Python
+    object": a node told apart that error from a real one by this (seen once: the bridge stopped by
+    SIGTERM printed a traceback)."""
+    return _stopped
 
 
 def install_signal_handlers() -> None:

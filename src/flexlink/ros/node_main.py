@@ -27,7 +27,7 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 from flexlink.errors import FlexlinkError, ParameterError
-from flexlink.proc import die_with_parent, install_signal_handlers, parent_died
+from flexlink.proc import die_with_parent, install_signal_handlers, parent_died, stop_requested
 from flexlink.ros.executor import CallbackError, LeanExecutor
 from flexlink.rt import NORMAL, RealtimeSettings, apply_realtime, problems_message
 
@@ -118,6 +118,9 @@ def run_nodes(node_factories: Sequence[Callable[[], Node]], args: Sequence[str] 
     except FlexlinkError as err:
         print(f"error: {err}", file=sys.stderr)
         code = 1
+    except RuntimeError:
+        if not stop_requested():  # a signal that pybind11 turned into a RuntimeError is the signal
+            raise
     finally:
         executor.shutdown()
         for node in nodes:
