@@ -357,17 +357,11 @@ class PlantNode(Node):
             self.get_logger().info("torque_command resumed")
         with self._lock:
             for _ in range(periods):
-                tau = self._brake() if self._timed_out else self._hold
+                tau = -self.p["motor_brake"] * self.plant.dq[0] if self._timed_out else self._hold
                 if not self._advance(tau):
                     return False
         self._publish_state()
         return True
-
-    def _brake(self) -> float:
-        """The motor's torque at 0 V, within the actuator's torque_limit like every applied torque (a
-        starved run's arm spinning fast made it exceed 10 N m)."""
-        lim = self.p["torque_limit"]
-        return min(max(-self.p["motor_brake"] * float(self.plant.dq[0]), -lim), lim)
 
     def stop(self) -> None:
         """End the realtime loop thread (run_nodes calls it when spinning ends)."""

@@ -1,4 +1,4 @@
-"""flexlink topic / node: the ros2cli counterparts over a running graph, and their errors."""
+"""flexlink topic / node: the ros2cli counterparts over a running realtime graph, and their errors."""
 
 from __future__ import annotations
 
@@ -16,12 +16,11 @@ from flexlink.ros.introspect import Interval, fill, message_type, to_yaml
 
 @pytest.fixture(scope="module")
 def graph_env() -> Iterator[dict[str, str]]:
-    """One sim graph for the module's tests (its duration is a bound, not a wait). Lockstep: a starved
-    machine's realtime arm diverged mid-module and took the graph with it."""
+    """One realtime sim graph for the module's tests (its duration is a bound, not a wait)."""
     with domain_id() as did:
         env = {**os.environ, "ROS_DOMAIN_ID": str(did), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
         run = Proc(
-            [flexlink_path(), "launch", "sim_robust_adrc", "--mode", "lockstep", "--duration", "3600"], env
+            [flexlink_path(), "launch", "sim_robust_adrc", "--mode", "realtime", "--duration", "600"], env
         )
         try:
             run.wait_for_line("time starts", timeout=120)
