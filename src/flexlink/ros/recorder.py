@@ -19,6 +19,7 @@ samples a slow reader never got (measured: 997 of 2000 lost, 0 events).
 
 from __future__ import annotations
 
+import importlib
 import struct
 import threading
 import time
@@ -30,7 +31,6 @@ from rosbags.rosbag2.metadata import Qos, QosDurability, QosHistory, QosLiveline
 
 from flexlink.bag import BagWriter, Topic
 from flexlink.ros.drain import wait_until_quiet
-from flexlink.ros.introspect import message_type as message_class  # one import of a type by name
 from flexlink.ros.observer import ObserverNode
 from flexlink.ros.qos import reliable
 
@@ -53,6 +53,12 @@ def graph_role(topic: str) -> str | None:
         if topic == name or topic.endswith(name if name.startswith("/") else "/" + name):
             return name
     return None
+
+
+def message_class(msgtype: str) -> type:
+    """The rclpy message class of 'pkg/msg/Name'."""
+    pkg, _, name = msgtype.split("/")
+    return getattr(importlib.import_module(f"{pkg}.msg"), name)
 
 
 def _qos_time(duration: object) -> QosTime:
