@@ -191,6 +191,13 @@ def cmd_launch(args: argparse.Namespace) -> int:
         simulated = any(n.name == graph.plant and n.package == "flexlink_sim" for n in graph.nodes)
         topics = {**plant_topics(simulated), **SYSTEM_TOPICS}
         recorder = Recorder(args.record, topics, compress=args.compress, gate=True)
+    view = None
+    if args.view:
+        from flexlink.bag import SYSTEM_TOPICS, plant_topics
+
+        simulated = any(n.name == graph.plant and n.package == "flexlink_sim" for n in graph.nodes)
+        view = _start_view(args, subscribe=True, topics={**plant_topics(simulated), **SYSTEM_TOPICS},
+                           plant=graph.plant)
     try:
         observers = int(monitor is not None) + int(recorder is not None)
         only = [n for n in (args.only or "").split(",") if n]
@@ -228,6 +235,8 @@ def cmd_launch(args: argparse.Namespace) -> int:
             _close_recording(recorder)
         if monitor is not None:
             monitor.close()
+        if view is not None:
+            _stop_view(view)
 
 
 def _close_recording(recorder: Any) -> None:
@@ -253,9 +262,78 @@ def cmd_bag(args: argparse.Namespace) -> int:
         return _bag_record(args)
     from flexlink.ros.player import play
 
-    return play(
-        args.bag, rate=args.rate, topics=args.topics, start=args.start, loop=args.loop, clock=args.clock
-    )
+    view = _start_view(args, subscribe=False, topics=_bag_topics(args.bag)) if args.view else None
+    try:
+        return play(args.bag, rate=args.rate, topics=args.topics, start=args.start, loop=args.loop,
+                    clock=args.clock, view=view)
+    finally:
+        if view is not None:
+            _stop_view(view)
+
+
+def _bag_topics(path: str) -> dict[str, str]:
+    from flexlink.bag import open_reader
+
+    reader = open_reader(path)
+    try:
+        return {c.topic: c.msgtype for c in reader.connections}
+    finally:
+        reader.close()
+
+
+def _view_options(parser: argparse.ArgumentParser, flag: bool) -> None:
+    """The live view's options; ``flag`` adds --view (launch, bag play), else they are the command's own."""
+    prefix = "--view-" if flag else "--"
+    if flag:
+        parser.add_argument("--view", action="store_true",
+                            help="serve the topics and the arm's 3D scene to Foxglove (see flexlink view)")
+    parser.add_argument(f"{prefix}host", dest="view_host", default="127.0.0.1",
+                        help="address to serve on (default 127.0.0.1: this machine only; 0.0.0.0: any)")
+    parser.add_argument(f"{prefix}port", dest="view_port", type=int, default=8765,
+                        help="WebSocket port (default 8765, the Foxglove app's default; 0: any free port)")
+    parser.add_argument("--magnification", type=float, default=20.0,
+                        help="drawn deflection over true deflection (default 20: millimetres on a 1 m link)")
+
+
+def _start_view(args: argparse.Namespace, subscribe: bool, topics: dict[str, str] | None = None,
+                plant: str = "plant", namespace: str = "") -> Any:
+    from flexlink.bag import GRAPH_TOPICS, SYSTEM_TOPICS
+    from flexlink.ros.view import LiveView
+
+    view = LiveView(topics if topics is not None else {**GRAPH_TOPICS, **SYSTEM_TOPICS}, host=args.view_host,
+                    port=args.view_port, magnification=args.magnification, namespace=namespace, plant=plant,
+                    scene_rate=getattr(args, "scene_rate", 30.0), subscribe=subscribe)
+    print(f"live view: {view.url} (Foxglove app: Open connection > Foxglove WebSocket > {view.url})",
+          file=sys.stderr, flush=True)
+    return view
+
+
+def _stop_view(view: Any) -> None:
+    print(f"live view: {view.forwarded} messages forwarded, {view.frames} scene frames", file=sys.stderr)
+    view.close()
+
+
+def cmd_view(args: argparse.Namespace) -> int:
+    from flexlink.ros.param_client import ParamClient, ParamError
+    from flexlink.ros.view import ARM_NAMES
+
+    plant = args.plant if args.plant.startswith("/") else f"{args.namespace.rstrip('/')}/{args.plant}"
+    view = _start_view(args, subscribe=True, plant=args.plant, namespace=args.namespace)
+    try:
+        try:  # a running plant's arm; a plant started later declares it on /parameter_events
+            with ParamClient(plant, timeout=args.spin_time) as client:
+                view.use_arm(client.values(sorted(ARM_NAMES)))
+        except ParamError as exc:
+            print(f"live view: {exc}; drawing Table I's arm until the plant declares its parameters",
+                  file=sys.stderr)
+        end = None if args.duration is None else time.monotonic() + args.duration
+        while end is None or time.monotonic() < end:
+            time.sleep(0.2)  # serving happens on the view's threads; this only waits for Ctrl-C or the end
+        return 0
+    except KeyboardInterrupt:
+        return 130
+    finally:
+        _stop_view(view)
 
 
 def _bag_info(path: str, recover_to: str | None) -> int:
@@ -429,6 +507,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="start only these nodes (comma-separated), the others running on another host on the same "
         "ROS_DOMAIN_ID: the rig PC --only hardware_bridge, the control PC --only eso,controller,trajectory",
     )
+    _view_options(p, flag=True)
     p.set_defaults(func=cmd_launch)
 
     p = sub.add_parser("bag", help="record, play or inspect rosbag2 (MCAP) bags, as ros2 bag")
@@ -449,7 +528,17 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--start", type=float, default=0.0, help="skip the first S seconds")
     q.add_argument("--loop", action="store_true", help="play again from the start until Ctrl-C")
     q.add_argument("--clock", action="store_true", help="publish /clock from the bag's time")
+    _view_options(q, flag=True)
     p.set_defaults(func=cmd_bag)
+
+    p = sub.add_parser("view", help="serve the running graph's topics and a 3D scene of the arm to Foxglove")
+    _view_options(p, flag=False)
+    p.add_argument("--scene-rate", type=float, default=30.0, help="scene frames per second (default 30)")
+    p.add_argument("--plant", default="plant", help="the node whose arm parameters draw the scene")
+    p.add_argument("--namespace", default="", help="the graph's namespace, e.g. /arm1")
+    p.add_argument("--spin-time", type=float, default=2.0, help="s to wait for the plant's parameters")
+    p.add_argument("--duration", type=float, help="stop after this many s (default: until Ctrl-C)")
+    p.set_defaults(func=cmd_view)
 
     register_analyze(sub)
 

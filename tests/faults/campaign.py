@@ -542,11 +542,12 @@ def _hostile_case(topic: str) -> Outcome:
         summary = g.run.summary("plant")
         from flexlink.analysis.load import load_run
 
-        # the evidence: the torque the plant applied (joint_states effort), or, when joint_states itself is
+        # the evidence: the torque the plant applied over each period (joint_states effort: tau_prev; tau
+        # ends in NaN when the last sample's controller/status is missing), or, when joint_states itself is
         # attacked (the bag then mixes the plant's states with the garbage), every command the controller sent
         commands = torques(bag)
         ours = [t for t in commands if math.isfinite(t) and abs(t) <= 10.0]
-        applied = commands if topic == "joint_states" else list(load_run(bag).tau)
+        applied = commands if topic == "joint_states" else list(load_run(bag).tau_prev)
         effort_ok = finite_bounded(applied, 10.0)
         reacted = [
             line.split("]: ", 1)[-1][:90]

@@ -19,5 +19,7 @@ def test_the_quick_set_covers_each_group_it_claims():
 
 @pytest.mark.parametrize("case", QUICK, ids=[f"{c.group}: {c.fault}"[:80] for c in QUICK])
 def test_quick_fault_case(case):
+    campaign.Graph.last = None
     outcome = case.run()
-    assert outcome.passed, f"{case.fault}: expected {case.expected}; observed {outcome.observed}"
+    tail = "".join(campaign.Graph.last.run.lines[-40:]) if campaign.Graph.last is not None else ""
+    assert outcome.passed, f"{case.fault}: expected {case.expected}; observed {outcome.observed}\n{tail}"

@@ -1,33 +1,63 @@
-"""flexlink topic / node: the ros2cli counterparts over a running realtime graph, and their errors."""
+"""The tools a ROS user reaches for, over one running graph: flexlink topic / node (the ros2cli
+counterparts) and their errors, and the live view (flexlink launch --view) spoken to as the Foxglove app
+does (tests/foxglove_client.py)."""
 
 from __future__ import annotations
 
 import os
+import re
+import time
 from collections.abc import Iterator
 
 import numpy as np
 import pytest
 import yaml
 from domain_coordinator import domain_id
+from foxglove_client import Client
 from harness import Proc, flexlink, flexlink_path
+from rclpy.serialization import deserialize_message
+from sensor_msgs.msg import JointState
 
+from flexlink.model import TABLE_I
 from flexlink.ros.introspect import Interval, fill, message_type, to_yaml
+from flexlink.scene import ArmScene
+from flexlink.viewer import SCENE_TOPIC
 
 
 @pytest.fixture(scope="module")
-def graph_env() -> Iterator[dict[str, str]]:
-    """One realtime sim graph for the module's tests (its duration is a bound, not a wait)."""
+def graph() -> Iterator[tuple[dict[str, str], str]]:
+    """(env, live view URL): one sim graph for the module's tests, with its live view on a free port (its
+    duration is a bound, not a wait). Lockstep: these tools look at topics, not at timing, and a starved CI
+    machine's realtime run failed several of them."""
     with domain_id() as did:
         env = {**os.environ, "ROS_DOMAIN_ID": str(did), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
         run = Proc(
-            [flexlink_path(), "launch", "sim_robust_adrc", "--mode", "realtime", "--duration", "600"], env
+            [
+                flexlink_path(),
+                "launch",
+                "sim_robust_adrc",
+                "--mode",
+                "lockstep",
+                "--duration",
+                "3600",
+                "--view",
+                "--view-port",
+                "0",
+            ],
+            env,
         )
         try:
+            url = re.search(r"live view: (ws://\S+)", run.wait_for_line("live view: ws://", timeout=120))
             run.wait_for_line("time starts", timeout=120)
-            yield env
+            yield env, url.group(1)
         finally:
             run.stop()
             run.kill()
+
+
+@pytest.fixture(scope="module")
+def graph_env(graph) -> dict[str, str]:
+    return graph[0]
 
 
 def cli(env, *args: str, code: int = 0) -> str:
@@ -53,7 +83,9 @@ def test_topic_list_shows_the_graph_topics_with_their_types(graph_env):
 
 
 def test_topic_info_names_the_endpoints(graph_env):
-    out = cli(graph_env, "topic", "info", "/joint_states", "-v")
+    # returns once discovery is quiet, not after --spin-time (cli gives the command 120 s): endpoint infos
+    # compared by repr (their address) never looked settled, and every call took the whole spin time
+    out = cli(graph_env, "topic", "info", "/joint_states", "-v", "--spin-time", "600")
     assert "Type: sensor_msgs/msg/JointState" in out and "Publisher count: 1" in out
     assert "Subscription count: 3" in out  # eso, controller, trajectory
     assert {"Node name: plant", "Node name: eso", "Node name: controller"} <= {
@@ -157,8 +189,9 @@ def test_a_topic_with_several_types_asks_for_one(graph_env):
         # each echo is a new process whose discovery may see one publisher first (it then prints that type's
         # message): asked again until it has seen both, which it must report as an error
         for _ in range(20):
-            done = flexlink("topic", "echo", "/flexlink_two", "--once", "--spin-time", "10", env=graph_env,
-                            timeout=120)
+            done = flexlink(
+                "topic", "echo", "/flexlink_two", "--once", "--spin-time", "10", env=graph_env, timeout=120
+            )
             if done.returncode != 0:
                 break
         assert done.returncode == 2 and "Traceback" not in done.stderr, done.stdout + done.stderr
@@ -194,3 +227,92 @@ def test_yaml_and_fill_round_trip_a_nested_message():
         "effort": [],
     }
     assert message_type("std_msgs/Float64") is message_type("std_msgs/msg/Float64")
+
+
+# --- the live view ---------------------------------------------------------------------------------------
+GRAPH_TOPICS = (
+    "/joint_states",
+    "/reference",
+    "/eso/estimate",
+    "/torque_command",
+    "/controller/status",
+    "/clock",
+    "/diagnostics",
+    "/rosout",
+    "/parameter_events",
+)
+
+
+def stamp_ns(msg) -> int:
+    return msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
+
+
+def test_the_live_view_advertises_every_graph_topic_as_cdr_and_the_scene(graph):
+    with Client(graph[1]) as client:
+        client.wait_for([*GRAPH_TOPICS, SCENE_TOPIC])
+        assert client.server_info["name"] == "flexlink"
+        for topic in GRAPH_TOPICS:
+            c = client.channels[topic]
+            assert (c["encoding"], c["schemaEncoding"]) == ("cdr", "ros2msg"), c
+        js = client.channels["/joint_states"]
+        assert js["schemaName"] == "sensor_msgs/msg/JointState"
+        assert (
+            js["schema"].startswith("std_msgs/Header header\n")
+            and "MSG: builtin_interfaces/Time" in js["schema"]
+        )
+        assert client.channels[SCENE_TOPIC]["schemaName"] == "foxglove.SceneUpdate"
+
+
+def test_the_live_view_forwards_every_joint_state_and_draws_the_scene_at_30_hz(graph):
+    with Client(graph[1]) as client:
+        client.wait_for(["/joint_states", SCENE_TOPIC])
+        client.subscribe("/joint_states", SCENE_TOPIC)
+        got = client.receive(lambda g: len(g["/joint_states"]) >= 3000 and len(g[SCENE_TOPIC]) >= 30)
+        decode = client.decoder(SCENE_TOPIC)
+    states = [deserialize_message(data, JointState) for _, data in got["/joint_states"]]
+    assert len(states) >= 3000 and len(got[SCENE_TOPIC]) >= 30, {t: len(v) for t, v in got.items()}
+    stamps = np.array([stamp_ns(m) for m in states])
+    # the loop's topic goes out whole: consecutive samples, 1 ms apart (lockstep publishes every one)
+    steps = np.diff(stamps)
+    assert (steps == 1_000_000).mean() >= 0.99, np.unique(steps, return_counts=True)
+    frames = [decode.FromString(data).entities[0] for _, data in got[SCENE_TOPIC]]
+    t = np.array([e.timestamp.seconds * 10**9 + e.timestamp.nanos for e in frames])
+    assert np.all(np.diff(t) >= 33_333_333)  # decimated to 30 frames per second of sample time
+    # a frame is the arm at its sample: the beam's tip where flexlink.scene puts it for that joint state
+    by_stamp = {stamp_ns(m): m for m in states}
+    scene = ArmScene.of(TABLE_I)
+    drawn = [(e, by_stamp[k]) for e, k in zip(frames, t, strict=True) if k in by_stamp]
+    assert len(drawn) >= 5
+    for e, m in drawn[-5:]:
+        tip = scene.beam(m.position[0], np.array(m.position[1:]), 20.0)[-1]  # --magnification default 20
+        assert (e.lines[0].points[-1].x, e.lines[0].points[-1].y) == pytest.approx((tip[0], tip[1]), abs=1e-9)
+        assert len(e.lines) == 2  # and the ghost at the reference (once the view has one)
+
+
+def subscribers(env, topic: str) -> list[str]:
+    out = cli(env, "topic", "info", topic, "-v")
+    return [
+        x.split(":", 1)[1].strip()
+        for x in out.split("Subscription count")[1].splitlines()
+        if x.strip().startswith("Node name:")
+    ]
+
+
+def wait_for_subscribers(env, topic: str, present: bool, timeout: float = 60.0) -> list[str]:
+    end = time.monotonic() + timeout
+    while True:
+        nodes = subscribers(env, topic)
+        if ("flexlink_view" in nodes) == present or time.monotonic() > end:
+            return nodes
+        time.sleep(0.5)  # polling the graph (discovery has no event); the outcome is asserted
+
+
+def test_the_live_view_subscribes_only_to_what_a_client_watches(graph):
+    env, url = graph
+    assert "flexlink_view" not in subscribers(env, "/joint_states")  # no client: costs the graph nothing
+    with Client(url) as client:
+        client.wait_for([SCENE_TOPIC])
+        client.subscribe(SCENE_TOPIC)
+        assert "flexlink_view" in wait_for_subscribers(env, "/joint_states", present=True)
+        assert "flexlink_view" not in subscribers(env, "/torque_command")  # not watched, not subscribed
+    assert "flexlink_view" not in wait_for_subscribers(env, "/joint_states", present=False)  # client gone

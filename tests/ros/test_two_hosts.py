@@ -17,6 +17,7 @@ from graphrun import bridge_statuses
 from harness import Proc, flexlink_path
 
 COMMAND_TIMEOUT_MS = 10.0  # the bridge's documented default (flexlink_hw)
+SETTLE_NS = 500_000_000  # commands sent before the cut that a starved bridge may still take
 
 
 def ip(*args: str) -> subprocess.CompletedProcess:
@@ -70,12 +71,15 @@ def test_bridge_and_control_on_two_hosts_survive_a_cut_link(two_hosts, ros_env, 
     stamp = [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in st]
     before = [m for m, t in zip(st, stamp, strict=True) if t < cut]
     assert any(m.armed and m.voltage_applied != 0.0 for m in before), "the loop never closed across the link"
-    # the last disarm while the link was down: on a starved machine a command timeout can trip the bridge just
-    # as the link goes down and the commands still in flight re-arm it, before the cut takes hold
-    down = [i for i in range(1, len(st)) if cut <= stamp[i] < restored]
-    trips = [i for i in down if st[i - 1].armed and not st[i].armed]
-    assert trips, "the bridge never dropped to 0 V while the link was down"
-    trip = trips[-1]
+    # the bridge stops on its own once the link is down: its last armed sample before the restore comes within
+    # SETTLE of the cut (commands that crossed before the cut can still be taken late by a starved bridge; on
+    # such a machine a command timeout may also have tripped it already before the cut)
+    armed = [i for i in range(len(st)) if stamp[i] < restored and st[i].armed]
+    last = armed[-1]
+    assert stamp[last] < cut + SETTLE_NS, (
+        f"still armed {(stamp[last] - cut) * 1e-9:.2f} s after the cut, with the link down")
+    trip = last + 1
+    assert not st[trip].armed and st[trip].voltage_applied == 0.0
     assert st[trip].command_age * 1e3 <= COMMAND_TIMEOUT_MS + 2.0
     rearm = next((i for i in range(trip, len(st)) if st[i].armed), None)
     assert rearm is not None, "not re-armed after the link came back"

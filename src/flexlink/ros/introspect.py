@@ -214,7 +214,7 @@ class Graph:
         end, last, since = time.monotonic() + self.spin_time, None, time.monotonic()
         while time.monotonic() < end:
             now = look()
-            if repr(now) != repr(last):  # endpoint infos compare by identity: their text
+            if now != last:  # endpoint infos compare by value (their repr is the object's address)
                 last, since = now, time.monotonic()
             elif time.monotonic() - since > quiet:
                 break

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import rclpy
 from rclpy.node import Node
@@ -19,6 +20,9 @@ from flexlink.bag import open_reader
 from flexlink.errors import ParameterError
 from flexlink.ros.qos import CLOCK_QOS, reliable
 from flexlink.ros.recorder import message_class
+
+if TYPE_CHECKING:
+    from flexlink.ros.view import LiveView
 
 PLAY_QOS = reliable(1000)
 MATCH_TIMEOUT = 5.0  # s to wait for subscribers before the first message (a recorder starting up)
@@ -31,8 +35,10 @@ def play(
     start: float = 0.0,
     loop: bool = False,
     clock: bool = False,
+    view: LiveView | None = None,
 ) -> int:
-    """Play ``bag``; returns an exit code (0 done, 130 interrupted)."""
+    """Play ``bag``; returns an exit code (0 done, 130 interrupted). ``view`` (a LiveView that does not
+    subscribe) is handed every message as it goes out."""
     if not rate > 0:
         raise ParameterError(f"--rate must be > 0, got {rate!r}")
     if not start >= 0:
@@ -65,6 +71,8 @@ def play(
                 if clock_pub is not None:
                     clock_pub.publish(Clock(clock=_time(stamp)))
                 publishers[conn.id].publish(data)
+                if view is not None:
+                    view.feed(conn.topic, data)
             if not loop:
                 break
         for pub in publishers.values():

@@ -1,0 +1,218 @@
+"""Live view: the graph's topics and a 3D scene of the arm served over the Foxglove WebSocket protocol.
+
+`flexlink view`, `flexlink launch ... --view` and `flexlink bag play BAG --view`. A foxglove-sdk WebSocket
+server (loopback by default) advertises one channel per ROS topic, carrying the CDR bytes as received
+(message encoding ``cdr``, schema the ``ros2msg`` definition from the bag typestore, as Foxglove's own ROS
+bridge serves them: the app decodes them), plus :data:`flexlink.viewer.SCENE_TOPIC`, the arm drawn from
+joint_states and reference (flexlink.scene, flexlink.viewer) at most ``scene_rate`` frames per second of
+sample time. The loop's topics go out whole; only the scene is decimated, and joint_states is decoded only
+for the frames drawn.
+
+The arm's geometry (L, rc and the mode shapes, which depend on the payload) is the plant's: the view reads
+the plant's parameter declarations and changes from /parameter_events (a launch starts the view before
+the plant), and `flexlink view` asks a running plant for them first. Until then, and for a bag, Table I.
+
+The view is an observer (flexlink.ros.observer): a node on its own context and spin thread. It subscribes
+to a ROS topic only while a Foxglove client subscribes to its channel (joint_states and reference while
+one watches the scene), as Foxglove's ROS bridge does: with no client it costs the graph nothing, with one
+a callback and a ``log`` per forwarded message; the sockets run on foxglove-sdk's own threads. Client
+(un)subscriptions arrive on those threads and are applied in the spin thread (a guard condition).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Mapping
+
+import foxglove
+from rcl_interfaces.msg import ParameterEvent
+from rclpy.parameter import parameter_value_to_python
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
+from sensor_msgs.msg import JointState
+
+from flexlink.bag import typestore
+from flexlink.errors import ParameterError
+from flexlink.model.arm import ARM_PARAMS, TABLE_I, ArmParameters
+from flexlink.ros.introspect import message_type
+from flexlink.ros.observer import ObserverNode
+from flexlink.ros.recorder import graph_role
+from flexlink.scene import ArmScene
+from flexlink.viewer import SCENE_RATE, SCENE_TOPIC, Throttle, scene_update
+from flexlink_msgs.msg import Reference
+
+# best effort: a viewer that falls behind drops samples, it never holds a publisher back
+VIEW_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT)
+SCENE_INPUTS = ("joint_states", "reference")  # the graph roles the scene is drawn from
+DEFAULT_PORT = 8765  # the Foxglove app's default connection (ws://localhost:8765)
+ARM_NAMES = frozenset(s.name for s in ARM_PARAMS)
+
+
+def ros2msg_schema(msgtype: str) -> foxglove.Schema:
+    """The ``ros2msg`` schema of 'pkg/msg/Name' (its definition and its dependencies', concatenated)."""
+    text, _ = typestore().generate_msgdef(msgtype, ros_version=2)
+    return foxglove.Schema(name=msgtype, encoding="ros2msg", data=text.encode())
+
+
+class LiveView(ObserverNode):
+    """Serves ``topics`` ({name: type}, relative names resolve in ``namespace``) and the scene until
+    :meth:`close`. With ``subscribe`` False nothing is subscribed: a caller (the bag player) hands
+    messages to :meth:`feed` itself."""
+
+    def __init__(
+        self,
+        topics: Mapping[str, str],
+        host: str = "127.0.0.1",
+        port: int = DEFAULT_PORT,
+        magnification: float = 1.0,
+        scene_rate: float = SCENE_RATE,
+        namespace: str = "",
+        plant: str = "plant",
+        arm: ArmParameters = TABLE_I,
+        subscribe: bool = True,
+    ) -> None:
+        if not magnification > 0.0:
+            raise ParameterError(f"--magnification must be > 0, got {magnification!r}")
+        throttle = Throttle(scene_rate)  # checks the rate before anything starts
+        context = foxglove.Context()
+        self._watched: dict[str, set[int]] = {}  # channel topic -> ids of the clients subscribed to it
+        try:
+            server = foxglove.start_server(name="flexlink", host=host, port=port, context=context,
+                                           server_listener=_Listener(self))
+        except Exception as exc:  # noqa: BLE001 - foxglove raises its own error types for a busy port
+            raise ParameterError(f"live view: cannot serve on {host}:{port}: {exc}") from None
+        super().__init__("flexlink_view", namespace)
+        self.context, self.server, self.host = context, server, host
+        self.magnification = magnification
+        self._throttle = throttle
+        self._lock = threading.Lock()
+        self._arm = arm
+        self._scene = ArmScene.of(arm)
+        self._reference: bytes | None = None
+        self._closed = False
+        self.frames = 0
+        self.forwarded = 0
+        self._scene_channel = foxglove.channels.SceneUpdateChannel(SCENE_TOPIC, context=self.context)
+        self._channels: dict[str, foxglove.Channel] = {}
+        self._roles: dict[str, str | None] = {}
+        self._types: dict[str, str] = {}
+        self._names: dict[str, str] = {}
+        self._subscriptions: dict[str, object] = {}
+        for name, msgtype in topics.items():
+            resolved = self.node.resolve_topic_name(name)
+            self._channels[resolved] = foxglove.Channel(
+                resolved, message_encoding="cdr", schema=ros2msg_schema(msgtype), context=self.context
+            )
+            self._roles[resolved] = graph_role(resolved)
+            self._types[resolved], self._names[resolved] = msgtype, name
+        self._subscribe = subscribe
+        if subscribe:
+            self.node.create_subscription(ParameterEvent, "/parameter_events", self._on_parameters, VIEW_QOS)
+        self._changed = self.node.create_guard_condition(self._reconcile)
+        self._plant = self.node.resolve_topic_name(plant)  # the plant's full node name, as events carry it
+        self.start()
+
+    def watch(self, client: int, topic: str, on: bool) -> None:
+        """A Foxglove client (un)subscribed to ``topic``'s channel (called on foxglove-sdk's threads)."""
+        with self._lock:
+            clients = self._watched.setdefault(topic, set())
+            (clients.add if on else clients.discard)(client)
+        if self._subscribe:
+            self._changed.trigger()
+
+    def wanted(self) -> set[str]:
+        """The ROS topics the clients' subscriptions need now."""
+        with self._lock:
+            watched = {t for t, c in self._watched.items() if c}
+        if SCENE_TOPIC in watched:
+            watched |= {t for t, role in self._roles.items() if role in SCENE_INPUTS}
+        return watched & set(self._channels)
+
+    def _reconcile(self) -> None:
+        wanted = self.wanted()
+        for topic in set(self._subscriptions) - wanted:
+            self.node.destroy_subscription(self._subscriptions.pop(topic))
+        for topic in sorted(wanted - set(self._subscriptions)):
+            forward = lambda data, t=topic: self.feed(t, data)  # noqa: E731 - one per topic
+            self._subscriptions[topic] = self.node.create_subscription(
+                message_type(self._types[topic]), self._names[topic], forward, VIEW_QOS, raw=True)
+
+    @property
+    def url(self) -> str:
+        """Where the Foxglove app connects (Open connection > Foxglove WebSocket)."""
+        return f"ws://{self.host}:{self.server.port}"
+
+    def feed(self, topic: str, data: bytes, log_time: int | None = None) -> None:
+        """Forward one message of ``topic`` (resolved name, CDR bytes); draw the scene when one is due."""
+        channel = self._channels.get(topic)
+        if channel is None:
+            return
+        channel.log(data, log_time=time.time_ns() if log_time is None else log_time)
+        self.forwarded += 1
+        role = self._roles[topic]
+        if role == "reference":
+            self._reference = data
+        elif role == "joint_states":
+            self._draw(data, log_time)
+
+    def _draw(self, data: bytes, log_time: int | None) -> None:
+        msg = deserialize_message(data, JointState)
+        ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        if not self._throttle.due(ns) or len(msg.position) < 1:
+            return
+        with self._lock:
+            scene = self._scene
+        q_f = list(msg.position[1 : 1 + scene.modes])
+        q_f += [0.0] * (scene.modes - len(q_f))  # a bridge measures fewer modes than the model draws
+        q_d = deserialize_message(self._reference, Reference).position if self._reference else None
+        update = scene_update(scene, ns, float(msg.position[0]), q_f, q_d, self.magnification)
+        self._scene_channel.log(update, log_time=time.time_ns() if log_time is None else log_time)
+        self.frames += 1
+
+    def _on_parameters(self, event: ParameterEvent) -> None:
+        if event.node != self._plant:
+            return
+        values = {p.name: parameter_value_to_python(p.value) for p in (*event.new_parameters,
+                                                                         *event.changed_parameters)}
+        self.use_arm({k: v for k, v in values.items() if k in ARM_NAMES})
+
+    def use_arm(self, values: Mapping[str, float]) -> None:
+        """Draw with the plant's arm parameters ``values`` (the others unchanged); bad ones are ignored,
+        with a warning, and the scene kept."""
+        if not values:
+            return
+        try:
+            arm = self._arm.replace(**values)
+            scene = ArmScene.of(arm)
+        except Exception as exc:  # noqa: BLE001 - a plant's odd values must not end the view
+            self.node.get_logger().warning(f"plant parameters {dict(values)} not drawable, kept: {exc}")
+            return
+        with self._lock:
+            self._arm, self._scene = arm, scene
+
+    @property
+    def arm(self) -> ArmParameters:
+        with self._lock:
+            return self._arm
+
+    def close(self) -> None:
+        """Stop the server and the node; idempotent."""
+        if self._closed:
+            return
+        self._closed = True
+        self.server.stop()
+        self.stop()
+
+
+class _Listener(foxglove.ServerListener):
+    """Client subscriptions to the view's channels, handed to the view."""
+
+    def __init__(self, view: LiveView) -> None:
+        self._view = view
+
+    def on_subscribe(self, client: object, channel: object) -> None:
+        self._view.watch(client.id, channel.topic, True)  # type: ignore[attr-defined]
+
+    def on_unsubscribe(self, client: object, channel: object) -> None:
+        self._view.watch(client.id, channel.topic, False)  # type: ignore[attr-defined]
