@@ -153,8 +153,8 @@ class PlantNode(Node):
         super().__init__("plant", **kwargs)
         self.p = declare_specs(self, PLANT_PARAMS, read_only=READ_ONLY, apply=self._apply)
         p = self.p
-        self.plant = Plant(ArmParameters.from_values(**{s.name: p[s.name] for s in ARM_PARAMS}), p["h"],
-                           p["substeps"] or None)
+        self.arm = ArmParameters.from_values(**{s.name: p[s.name] for s in ARM_PARAMS})
+        self.plant = Plant(self.arm, p["h"], p["substeps"] or None)
         self.plant.model.step(self.plant.x, 0.0, p["h"], self.plant.substeps)  # compile before time starts
         self._n = self.plant.model.n
         self._names = joint_names(self._n - 1)
@@ -389,7 +389,9 @@ class PlantNode(Node):
         status = DiagnosticStatus(
             level=DiagnosticStatus.OK if code == 0 else DiagnosticStatus.ERROR, name=self.get_name(),
             message="run finished" if code == 0 else "run failed", hardware_id="flexlink_sim",
-            values=[KeyValue(key=k, value=str(v)) for k, v in summary.items()])
+            values=[KeyValue(key=k, value=str(v)) for k, v in summary.items()]
+            # the arm the run started with (its mode shapes): what an analysis draws the arm from
+            + [KeyValue(key=f"arm.{k}", value=repr(v)) for k, v in dataclasses.asdict(self.arm).items()])
         self._summary_pub.publish(DiagnosticArray(header=header(self._stamp_ns), status=[status]))
         self.done.set_result(code)  # run_node flushes the publishers before the process exits
 

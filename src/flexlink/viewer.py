@@ -49,19 +49,24 @@ BEAM_THICKNESS = 0.012  # m
 
 
 class Throttle:
-    """Passes a sample stamp when at least 1/rate s of sample time has gone since the last one passed."""
+    """Passes the first stamp at or after each tick of a 1/rate s grid of sample time, so the frame rate
+    is ``rate`` on average whatever the sample period (a fixed gap after each frame would round every
+    interval up to whole samples: 29.4 frames/s from 1 kHz samples at 30)."""
 
     def __init__(self, rate: float = SCENE_RATE) -> None:
         if not rate > 0.0:
             raise ValueError(f"scene rate must be > 0 frames/s, got {rate}")
         self.period_ns = int(round(1e9 / rate))
-        self._last: int | None = None
+        self._next: int | None = None
 
     def due(self, ns: int) -> bool:
-        # a stamp before the last one passed (time restarted: a new run, a replay looped) draws at once
-        if self._last is not None and 0 <= ns - self._last < self.period_ns:
-            return False
-        self._last = ns
+        # a stamp behind the last frame (time restarted: a new run, a replay looped) draws at once, and a
+        # gap longer than a tick restarts the grid at the stamp
+        nxt, period = self._next, self.period_ns
+        if nxt is not None and nxt - period <= ns < nxt:
+            return False  # within the current tick
+        on_grid = nxt is not None and nxt <= ns < nxt + period
+        self._next = nxt + period if on_grid else ns + period
         return True
 
 

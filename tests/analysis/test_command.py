@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from analysis_bags import REFERENCE_BAG, Event, analyze_cli, analyze_json, assert_same_metrics, write_run
+from mcap.reader import make_reader
 
 from flexlink.analysis import load_run
 from flexlink.analysis import raw as raw_module
@@ -168,6 +169,13 @@ def test_report_writes_markdown_and_valid_figures(capsys, tmp_path, bag10, sim2)
     for name in links:
         width, height = png_size(out_dir / name)
         assert width >= 800 and height >= 300 and (out_dir / name).stat().st_size > 10_000
+    # and each run's arm as a Foxglove scene, linked: SceneUpdates at 30 frames per second of sample time
+    scenes = sorted(line.rsplit("(", 1)[1][:-1] for line in md.splitlines() if line.startswith("3D scene"))
+    assert scenes == ["run10_scene.mcap", "second_scene.mcap"]
+    with (out_dir / "run10_scene.mcap").open("rb") as f:
+        got = [(ch.topic, s.name, m.log_time) for s, ch, m in make_reader(f).iter_messages()]
+    assert {(topic, name) for topic, name, _ in got} == {("/scene", "foxglove.SceneUpdate")}
+    assert len(got) == pytest.approx(10.0 * 30, abs=2)  # the 10 s run
 
 
 def test_report_marks_parameter_changes_and_law_switches(tmp_path, sim2, monkeypatch):

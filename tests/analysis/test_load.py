@@ -154,3 +154,14 @@ def test_reference_bag_of_the_node_graph(tmp_path):
     k = int(np.flatnonzero(np.diff(run.eso["omega0"]))[0]) + 1
     assert run.eso["omega0"][k] == changes[("/eso", "omega0")].value
     assert abs(run.t[k] - changes[("/eso", "omega0")].t) <= 2e-3
+
+
+def test_the_runs_arm_is_the_one_in_the_plants_summary_else_table_i(tmp_path, sim2):
+    from dataclasses import asdict
+
+    from flexlink.model import TABLE_I
+
+    run = load_run(write_run(tmp_path / "arm", sim2))
+    assert "arm.Mc" not in run.summary and run.arm() == TABLE_I  # a summary without the arm: Table I
+    run.summary.update({f"arm.{k}": repr(v) for k, v in asdict(TABLE_I.replace(Mc=0.5, rc=0.02)).items()})
+    assert run.arm() == TABLE_I.replace(Mc=0.5, rc=0.02)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 import time
+from dataclasses import asdict
 
 import numpy as np
 import pytest
@@ -71,6 +72,8 @@ def test_lockstep_contract_topics_stamps_clock_and_final_summary(ros):
     report = ros.wait_for(summary.snapshot, what="the diagnostics summary")[0].status[0]
     values = {kv.key: kv.value for kv in report.values}
     assert values["steps"] == "20" and values["rejected_torques"] == "0" and values["mode"] == "lockstep"
+    # the arm the run started with, which an analysis draws the arm's scene from (RunData.arm)
+    assert {k: float(values[f"arm.{k}"]) for k in asdict(TABLE_I)} == asdict(TABLE_I)
 
 
 class Console:

@@ -3,16 +3,24 @@
 from __future__ import annotations
 
 import os
+import re
 import signal
 import subprocess
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
+from foxglove_client import Client
 from harness import Proc, flexlink, flexlink_path
 from mcap.reader import make_reader
+from rclpy.serialization import deserialize_message
+from sensor_msgs.msg import JointState
 
+from flexlink.analysis import load_run
 from flexlink.bag import open_reader, read_mcap
+from flexlink.scene import ArmScene
+from flexlink.viewer import SCENE_TOPIC
 
 REFERENCE = Path(__file__).resolve().parents[2] / "bags" / "reference"
 GRAPH = {"/joint_states", "/reference", "/eso/estimate", "/torque_command", "/controller/status", "/clock"}
@@ -134,3 +142,34 @@ def test_not_a_bag_is_refused(ros_env, tmp_path):
     (tmp_path / "empty").mkdir()
     done = flexlink("bag", "info", str(tmp_path / "empty"), env=ros_env)
     assert done.returncode == 2 and "not a bag" in done.stderr
+
+
+def test_bag_play_with_the_live_view_serves_the_recorded_arm(ros_env):
+    play = Proc(
+        [flexlink_path(), "bag", "play", str(REFERENCE), "--loop", "--view", "--view-port", "0"], ros_env
+    )
+    try:
+        url = re.search(r"live view: (ws://\S+)", play.wait_for_line("live view: ws://", timeout=120)).group(
+            1
+        )
+        with Client(url) as client:
+            client.wait_for([SCENE_TOPIC, "/joint_states"])
+            client.subscribe(SCENE_TOPIC, "/joint_states")
+            got = client.receive(lambda g: len(g[SCENE_TOPIC]) >= 10 and len(g["/joint_states"]) >= 300)
+            decode = client.decoder(SCENE_TOPIC)
+    finally:
+        play.stop()
+        play.kill()
+    assert len(got[SCENE_TOPIC]) >= 10 and len(got["/joint_states"]) >= 300
+    raw = messages(REFERENCE, {"/joint_states"})["/joint_states"]
+    assert {data for _, data in got["/joint_states"]} <= set(raw)  # the recorded bytes, as recorded
+    recorded = {}
+    for data in raw:
+        m = deserialize_message(data, JointState)
+        recorded[m.header.stamp.sec * 10**9 + m.header.stamp.nanosec] = m.position
+    scene = ArmScene.of(load_run(REFERENCE).arm())
+    for _, data in got[SCENE_TOPIC]:
+        e = decode.FromString(data).entities[0]
+        q = recorded[e.timestamp.seconds * 10**9 + e.timestamp.nanos]  # drawn at a recorded sample
+        tip = scene.beam(q[0], np.array(q[1:]), 20.0)[-1]
+        assert (e.lines[0].points[-1].x, e.lines[0].points[-1].y) == pytest.approx((tip[0], tip[1]), abs=1e-9)

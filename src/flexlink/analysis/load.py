@@ -28,6 +28,7 @@ from flexlink.analysis.cdr import LayoutError, decode_rows
 from flexlink.analysis.errors import AnalysisError
 from flexlink.analysis.raw import Progress, RawTopic, read_topics
 from flexlink.bag import GRAPH_TOPICS, SYSTEM_TOPICS, BagError, open_reader, scan_mcap, typestore
+from flexlink.model.arm import ARM_PARAMS, TABLE_I, ArmParameters
 
 REQUIRED = ("joint_states", "reference")
 OPTIONAL = ("eso/estimate", "controller/status", "/parameter_events", "diagnostics")
@@ -82,9 +83,21 @@ class RunData:
     status: Series | None = None  # law, s, u0, tau_unsaturated, tau, saturated, lyapunov, stale
     laws: list[tuple[float, str]] = field(default_factory=list)  # (t of the first sample, law) per switch
     parameter_changes: list[ParameterChange] = field(default_factory=list)
+    declared: dict[str, dict[str, Any]] = field(default_factory=dict)  # node -> parameters it declared
     summary: dict[str, str] = field(default_factory=dict)  # the plant's end-of-run diagnostics
     topics: dict[str, str] = field(default_factory=dict)  # role -> topic name in the bag
     notes: list[str] = field(default_factory=list)  # what was skipped or repaired, and why
+
+    def arm(self) -> ArmParameters:
+        """The arm of the run: the plant's run summary's ``arm.*`` values (flexlink_sim), else its
+        declarations on /parameter_events if the recorder heard them, else Table I's."""
+        names = {spec.name for spec in ARM_PARAMS}
+        if {f"arm.{k}" for k in names} <= set(self.summary):
+            return ArmParameters.from_values(**{k: float(self.summary[f"arm.{k}"]) for k in names})
+        for values in self.declared.values():
+            if names <= set(values):
+                return ArmParameters.from_values(**{k: values[k] for k in names})
+        return TABLE_I
 
     @property
     def law(self) -> str | None:
@@ -237,11 +250,12 @@ def _parameter_value(value: Any) -> Any:
     return v.tolist() if isinstance(v, np.ndarray) else list(v) if isinstance(v, list) else v
 
 
-def _parameter_changes(store: Any, raw: RawTopic, stamp_ns: np.ndarray, t: np.ndarray,
-                       log_ns: np.ndarray) -> list[ParameterChange]:
+def _parameter_changes(store: Any, raw: RawTopic, stamp_ns: np.ndarray, t: np.ndarray, log_ns: np.ndarray,
+                       declared: dict[str, dict[str, Any]]) -> list[ParameterChange]:
     """Changed parameters, each placed on the run's time base: by its stamp if that lies within the
     samples' stamps (the node stamps in the plant's time), else by its receive time, interpolated on the
-    samples' receive times (a node on another clock)."""
+    samples' receive times (a node on another clock). The parameters each node declared (at its start,
+    when the recorder was already listening) go into ``declared``."""
     out = []
     by_log = np.argsort(log_ns, kind="stable")
     for log, rows in raw.blocks:
@@ -254,6 +268,8 @@ def _parameter_changes(store: Any, raw: RawTopic, stamp_ns: np.ndarray, t: np.nd
                 when = float(np.interp(log[i], log_ns[by_log], t[by_log]))
             out += [ParameterChange(when, msg.node, p.name, _parameter_value(p.value))
                     for p in msg.changed_parameters]
+            declared.setdefault(msg.node, {}).update({p.name: _parameter_value(p.value)
+                                                      for p in msg.new_parameters})
     return sorted(out, key=lambda c: c.t)
 
 
@@ -348,7 +364,8 @@ def load_run(bag: Path | str, namespace: str | None = None, progress: Progress |
         reference=series["reference"], eso=series.get("eso/estimate"), status=status, laws=laws,
         topics=roles, notes=notes)
     if "/parameter_events" in roles:
-        run.parameter_changes = _parameter_changes(store, raw["/parameter_events"], base, t, states["_log"])
+        run.parameter_changes = _parameter_changes(store, raw["/parameter_events"], base, t, states["_log"],
+                                                   run.declared)
     if "diagnostics" in roles:
         run.summary = _summary(store, raw["diagnostics"])
     return run

@@ -20,11 +20,14 @@ import numpy as np
 
 from flexlink.analysis.errors import AnalysisError
 from flexlink.analysis.evaluate import Result
+from flexlink.scene import ArmScene
+from flexlink.viewer import write_scene_mcap
 
 METRICS = ("MAE", "RMSE", "OS", "ST", "SSE")
 _UNITS = {"q_r": "rad"}  # modal coordinates: m of tip deflection (tip-normalised shape functions)
 _MARK = {"color": "tab:red", "linestyle": "--", "linewidth": 0.8, "alpha": 0.8}
 TREND_S = 0.02  # window of the torque's trend line [s]
+SCENE_MAGNIFICATION = 20.0  # the scene's drawn deflection over the true one (as flexlink view's default)
 
 
 def fmt(value: float | None) -> str:
@@ -89,6 +92,11 @@ def save_figure(fig: Any, path: Path) -> None:
     plt.close(fig)
 
 
+def scene_file(label: str) -> str:
+    """The name of a run's scene MCAP in the report directory."""
+    return f"{_slug(label)}_scene.mcap"
+
+
 def figures(result: Result, label: str, directory: Path) -> tuple[list[Path], list[str]]:
     """Write the figures of one run; returns their paths and what was skipped (and why)."""
     run, slug = result.run, _slug(label)
@@ -125,6 +133,9 @@ def figures(result: Result, label: str, directory: Path) -> tuple[list[Path], li
     _mark([ax], marks, ax)
     written.append(directory / f"{slug}_torque.png")
     save_figure(fig, written[-1])
+    # the arm for Foxglove (flexlink.viewer): linked from report.md, not drawn in it
+    write_scene_mcap(directory / scene_file(label), ArmScene.of(run.arm()), run.stamp_ns, run.q, desired,
+                     magnification=SCENE_MAGNIFICATION)
 
     for series, role, column, ylabel, what, stem in (
         (run.eso, "eso/estimate", "f_hat", "f_hat (rad/s^2)", "estimated total disturbance", "disturbance"),
@@ -204,6 +215,8 @@ def markdown(results: Sequence[Result], figs: dict[str, list[Path]], skipped: di
     for n, r in zip(names, results, strict=True):
         lines += [f"## Figures: {n}", ""]
         lines += [line for p in figs.get(n, []) for line in (f"![{p.stem}]({p.name})", "")]
+        lines += [f"3D scene of the arm (deflection drawn x{SCENE_MAGNIFICATION:g}), for the Foxglove app's "
+                  f"Open local file: [{scene_file(n)}]({scene_file(n)})", ""]
         if r.run.summary:
             lines += [f"Run summary of the plant ({r.run.topics.get('diagnostics', 'diagnostics')}):", ""]
             lines += md_table(["key", "value"], [[k, v] for k, v in r.run.summary.items()])
