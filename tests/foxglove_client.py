@@ -18,6 +18,7 @@ from collections.abc import Iterable
 from typing import Any
 
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import connect
 
 SUBPROTOCOL = "foxglove.sdk.v1"
@@ -100,8 +101,8 @@ class Client:
                 break
             try:
                 frame = self.ws.recv(timeout=left)
-            except TimeoutError:
-                break
+            except (TimeoutError, ConnectionClosed):
+                break  # what came so far: the server may end with the run
             if isinstance(frame, str):
                 self._control(frame)
                 continue

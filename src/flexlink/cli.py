@@ -191,17 +191,16 @@ def cmd_launch(args: argparse.Namespace) -> int:
         simulated = any(n.name == graph.plant and n.package == "flexlink_sim" for n in graph.nodes)
         topics = {**plant_topics(simulated), **SYSTEM_TOPICS}
         recorder = Recorder(args.record, topics, compress=args.compress, gate=True)
-    view = None
-    if args.view:
-        from flexlink.bag import SYSTEM_TOPICS, plant_topics
-
-        simulated = any(n.name == graph.plant and n.package == "flexlink_sim" for n in graph.nodes)
-        view = _start_view(args, subscribe=True, topics={**plant_topics(simulated), **SYSTEM_TOPICS},
-                           plant=graph.plant)
+    extra = {}
+    if args.view:  # a process of its own, niced: it yields the CPU to the loop (flexlink view)
+        extra["view"] = [sys.executable, "-m", "flexlink", "view", "--host", args.view_host,
+                         "--port", str(args.view_port), "--magnification", repr(args.magnification),
+                         "--plant", graph.plant]
     try:
         observers = int(monitor is not None) + int(recorder is not None)
         only = [n for n in (args.only or "").split(",") if n]
-        with Launch(graph, mode, args.duration, observers=observers, layout=args.layout, only=only) as launch:
+        with Launch(graph, mode, args.duration, observers=observers, layout=args.layout, only=only,
+                    extra=extra) as launch:
             result = launch.wait(timeout=args.timeout)
         if recorder is not None:
             _close_recording(recorder)
@@ -235,8 +234,6 @@ def cmd_launch(args: argparse.Namespace) -> int:
             _close_recording(recorder)
         if monitor is not None:
             monitor.close()
-        if view is not None:
-            _stop_view(view)
 
 
 def _close_recording(recorder: Any) -> None:
@@ -313,10 +310,20 @@ def _stop_view(view: Any) -> None:
     view.close()
 
 
+def _yield_cpu(nice: int) -> None:
+    """Run this process (its threads yet to start inherit it) only on CPU the others leave: SCHED_IDLE where
+    the kernel has it, else ``nice``."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+    except (AttributeError, OSError):
+        os.nice(nice)
+
+
 def cmd_view(args: argparse.Namespace) -> int:
     from flexlink.ros.param_client import ParamClient, ParamError
-    from flexlink.ros.view import ARM_NAMES
+    from flexlink.ros.view import ARM_NAMES, VIEW_NICE
 
+    _yield_cpu(VIEW_NICE)  # forwarding is for eyes: the loop's processes come first when the CPU is short
     plant = args.plant if args.plant.startswith("/") else f"{args.namespace.rstrip('/')}/{args.plant}"
     view = _start_view(args, subscribe=True, plant=args.plant, namespace=args.namespace)
     try:

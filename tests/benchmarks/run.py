@@ -168,6 +168,65 @@ def bench_realtime() -> None:
          ratio=summary["latency_ms_p99"] / baseline, goal="ratio <= 1.5")
 
 
+WATCHED = ("/scene", "/joint_states", "/reference")  # a 3D panel and a plot of q_r against q_d
+
+
+def _watched_run(seconds: float) -> tuple[dict, dict[str, int], dict[str, float]]:
+    """A realtime run with `--view` and a Foxglove client subscribed to WATCHED for the whole run: the
+    plant's summary, the messages the client received per topic, the processes' CPU [ms/s]."""
+    import re
+    import threading
+
+    from foxglove_client import Client
+
+    run = Run("sim_robust_adrc", "--mode", "realtime", "--duration", str(seconds), "--view",
+              "--view-port", "0")
+    assert run.popen.stdout is not None
+    url = None
+    for line in run.popen.stdout:
+        run.lines.append(line)
+        if (m := re.search(r"live view: (ws://\S+)", line)) is not None:
+            url = m.group(1)
+            break
+    received: dict[str, int] = {}
+    done = threading.Event()
+
+    def watch() -> None:
+        with Client(url) as client:
+            client.wait_for(["/joint_states", "/scene"])
+            client.subscribe(*WATCHED)
+            got = client.receive(lambda g: done.is_set(), timeout=seconds + 120)
+            received.update({t: len(v) for t, v in got.items()})
+
+    watcher = threading.Thread(target=watch, daemon=True)
+    watcher.start()
+    run.wait("loop closed: time starts")
+    done.set()
+    watcher.join(timeout=30)
+    return run.summary("plant"), received, run.cpu_ms_per_s
+
+
+def bench_view(seconds: float = 30.0, pairs: int = 2) -> None:
+    """What the live view costs the loop: realtime runs with `--view` and a client watching WATCHED,
+    alternated with runs without, same graph and duration; the deadline hit rates side by side, how many
+    of the plant's samples reached the client, and the view process's CPU."""
+    watched, quiet, reached, cpu = [], [], [], []
+    for _ in range(pairs):
+        summary, received, used = _watched_run(seconds)
+        cpu.append(used.get("view", float("nan")))
+        watched.append(1.0 - summary["deadline_misses"] / summary["steps"])
+        reached.append(received.get("/joint_states", 0) / max(summary["samples"], 1))
+        run = Run("sim_robust_adrc", "--mode", "realtime", "--duration", str(seconds))
+        run.wait("loop closed: time starts")
+        q = run.summary("plant")
+        quiet.append(1.0 - q["deadline_misses"] / q["steps"])
+    emit("view_deadline_hit_rate", sum(watched) / pairs, "fraction", baseline=sum(quiet) / pairs,
+         difference=sum(watched) / pairs - sum(quiet) / pairs, goal="within 0.001 of the baseline",
+         runs=f"{pairs} x {seconds:g} s each, alternated", watched=str(watched), without=str(quiet))
+    emit("view_joint_states_reached", min(reached), "fraction of the plant's samples", goal=">= 0.999",
+         each=str(reached), watched=", ".join(WATCHED), view_cpu_ms_per_s=str(cpu))
+
+
 def bench_virtual_rig() -> None:
     """The virtual rig at 1 kHz, 60 s recorded: command rate and age at the bridge, timeouts after the first
     arm; then the control container SIGKILLed mid-run: 0 V within command_timeout + 1 period of the last
@@ -314,6 +373,7 @@ BENCHMARKS = {
     "step_cost": bench_step_cost,
     "lockstep": bench_lockstep,
     "realtime": bench_realtime,
+    "view": bench_view,
     "virtual_rig": bench_virtual_rig,
     "long_runs": bench_long_runs,
     "analysis": bench_analysis_10min,

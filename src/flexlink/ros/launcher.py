@@ -281,7 +281,10 @@ class Launch:
         out: TextIO = sys.stdout,
         layout: str = "graph",
         only: Sequence[str] = (),
+        extra: Mapping[str, list[str]] | None = None,
     ) -> None:
+        """``extra``: processes started (first) and stopped with the graph's, name -> argv, such as the live
+        view; supervised alike (one that dies ends the run, named)."""
         if layout not in LAYOUTS:
             raise ParameterError(f"layout: {layout!r} is not one of {', '.join(LAYOUTS)}")
         names = [n.name for n in graph.nodes]
@@ -296,6 +299,7 @@ class Launch:
         self.parameters = graph_parameters(graph, mode, duration, observers)
         self.extra_ros_args = list(extra_ros_args)
         self.out = out
+        self.extra = dict(extra or {})
         self.processes: dict[str, _Process] = {}
         self._lock = threading.Lock()
         self._tmp = tempfile.TemporaryDirectory(prefix="flexlink-launch-")
@@ -340,6 +344,8 @@ class Launch:
                 options = rt.as_args() if rt is not None else []
                 argvs[name] = [sys.executable, "-m", "flexlink.ros.container", *options, *members,
                                "--ros-args", *ros_args]
+        for name, argv in self.extra.items():
+            self.processes[name] = _Process(name, (), argv, self.out, self._lock)
         for name, specs in groups.items():
             self.processes[name] = _Process(name, tuple(n.name for n in specs), argvs[name], self.out,
                                             self._lock)
@@ -363,7 +369,9 @@ class Launch:
                 if failed is None and len(proc.members) == 1:
                     failed = proc.members[0]
                 where = f"node {failed!r}" if failed else f"container {name!r}"
-                if failed and failed != name:
+                if not proc.members:
+                    where = f"process {name!r}"  # one of the extra processes (the live view)
+                elif failed and failed != name:
                     where += f" (container {name!r}: {', '.join(proc.members)})"
                 elif not failed:
                     where += f" ({', '.join(proc.members)})"

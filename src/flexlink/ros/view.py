@@ -45,6 +45,7 @@ from flexlink_msgs.msg import Reference
 # best effort: a viewer that falls behind drops samples, it never holds a publisher back
 VIEW_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT)
 SCENE_INPUTS = ("joint_states", "reference")  # the graph roles the scene is drawn from
+VIEW_NICE = 10  # `flexlink view` runs at this nice: behind the loop's processes when the CPU is short
 DEFAULT_PORT = 8765  # the Foxglove app's default connection (ws://localhost:8765)
 ARM_NAMES = frozenset(s.name for s in ARM_PARAMS)
 
