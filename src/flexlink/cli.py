@@ -12,7 +12,7 @@ import math
 import os
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -27,8 +27,9 @@ from flexlink.errors import FlexlinkError, InputError, ParameterError
 from flexlink.metrics import print_table
 from flexlink.model.arm import ArmModel, ArmParameters
 from flexlink.proc import install_signal_handlers
+from flexlink.progress import StatusLine, Ticker, eta_text
 from flexlink.ros.launcher import LAYOUTS
-from flexlink.sim import LAWS, RunConfig, run
+from flexlink.sim import LAWS, SIM_PARAMS, RunConfig, run
 
 
 def parse_assignments(items: Sequence[str]) -> dict[str, Any]:
@@ -94,6 +95,16 @@ def cmd_model(args: argparse.Namespace) -> int:
     return 0
 
 
+def _sim_progress(status: StatusLine, label: str, duration: float) -> Callable[[float], None]:
+    start = time.monotonic()
+
+    def show(t: float) -> None:
+        wall = time.monotonic() - start
+        status.show(f"{label}: sim time {eta_text(t, duration, t / wall if t > 0 and wall > 0 else None)}")
+
+    return show
+
+
 def cmd_simulate(args: argparse.Namespace) -> int:
     values = parse_assignments(args.assignments)
     if args.duration is not None:
@@ -102,9 +113,14 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         runs = [(law, "default") for law in LAWS] + [("robust_adrc", "paper")]
     else:
         runs = [(args.law, args.preset)]
-    results = {
-        f"{law}, {preset} set" if args.compare else law: run(law, preset, **values) for law, preset in runs
-    }
+    status = StatusLine("simulate")
+    duration = float(values.get("duration", next(p.default for p in SIM_PARAMS if p.name == "duration")))
+    results = {}
+    for law, preset in runs:
+        label = f"{law}, {preset} set" if args.compare else law
+        show = _sim_progress(status, label, duration) if status.active else None
+        results[label] = run(law, preset, progress=show, **values)
+    status.clear()
     if args.json:
         out = [
             {
@@ -135,14 +151,10 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
-    progress = None
-    if sys.stderr.isatty() and not args.json:
-        def progress(text: str) -> None:
-            print(f"\r\033[Kreproduce: {text}", end="", file=sys.stderr, flush=True)
-
-    rep = reproduce.reproduce(args.what, jobs=args.jobs, graph=not args.no_graph, progress=progress)
-    if progress:
-        print("\r\033[K", end="", file=sys.stderr, flush=True)
+    status = StatusLine("reproduce")
+    rep = reproduce.reproduce(args.what, jobs=args.jobs, graph=not args.no_graph,
+                              progress=status.show if status.active else None)
+    status.clear()
     if args.json:
         print("\n".join(rep.json_lines()))
     else:
@@ -196,12 +208,17 @@ def cmd_launch(args: argparse.Namespace) -> int:
         extra["view"] = [sys.executable, "-m", "flexlink", "view", "--host", args.view_host,
                          "--port", str(args.view_port), "--magnification", repr(args.magnification),
                          "--plant", graph.plant]
+    status = StatusLine("launch")
+    ticker = None
     try:
         observers = int(monitor is not None) + int(recorder is not None)
         only = [n for n in (args.only or "").split(",") if n]
         with Launch(graph, mode, args.duration, observers=observers, layout=args.layout, only=only,
-                    extra=extra) as launch:
+                    extra=extra, out=status.wrap(sys.stdout)) as launch:
+            ticker = _launch_progress(status, args.duration, simulated=any(
+                n.name == graph.plant and n.package == "flexlink_sim" for n in graph.nodes))
             result = launch.wait(timeout=args.timeout)
+        ticker.stop()
         if recorder is not None:
             _close_recording(recorder)
             recorder = None
@@ -234,6 +251,32 @@ def cmd_launch(args: argparse.Namespace) -> int:
             _close_recording(recorder)
         if monitor is not None:
             monitor.close()
+        if ticker is not None:
+            ticker.stop()
+
+
+def _launch_progress(status: StatusLine, duration: float | None, simulated: bool) -> Ticker:
+    """On a terminal: simulated time (from /clock) or wall time, real-time factor and ETA of the run."""
+    if not status.active:
+        return Ticker(status, None)
+    from flexlink.ros.observer import ClockWatch
+
+    clock = ClockWatch() if simulated else None
+    start = time.monotonic()
+    first: list[tuple[float, float]] = []  # (wall, sim) time of the first /clock tick seen
+
+    def tick() -> str:
+        now = time.monotonic()
+        if clock is None:
+            return "wall time " + eta_text(now - start, duration, 1.0)
+        t = clock.latest()
+        if t is None:
+            return "waiting for the graph to connect"
+        first[:] = first or [(now, t)]
+        rate = (t - first[0][1]) / (now - first[0][0]) if now > first[0][0] else None
+        return "sim time " + eta_text(t, duration, rate)
+
+    return Ticker(status, tick, on_stop=clock.stop if clock is not None else None)
 
 
 def _close_recording(recorder: Any) -> None:

@@ -15,6 +15,7 @@ benchmarks and the tests refuse the same bad values with the same messages.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -154,8 +155,12 @@ class SimResult:
         }
 
 
-def simulate(config: RunConfig) -> SimResult:
-    """Run the closed loop of the module docstring for ``config``."""
+PROGRESS_STEPS = 1000  # samples between calls of simulate's ``progress``
+
+
+def simulate(config: RunConfig, progress: Callable[[float], None] | None = None) -> SimResult:
+    """Run the closed loop of the module docstring for ``config``; ``progress(t)`` is called every
+    PROGRESS_STEPS samples with the simulated time t [s] (a terminal's status line)."""
     sim = config.sim
     h = sim["h"]
     steps = math.ceil(sim["duration"] / h - 1e-9) + 1
@@ -185,6 +190,8 @@ def simulate(config: RunConfig) -> SimResult:
     states, refs, ests, outs, f_true = [], [], [], [], []
     u_prev = 0.0
     for k in range(steps):
+        if progress is not None and k % PROGRESS_STEPS == 0:
+            progress(k * h)
         if k == payload_step:
             plant.set_payload(Mc=sim["payload_Mc"])
             if observer is not None:  # computed torque knows the model, as its hub_dynamics does
@@ -222,7 +229,8 @@ def simulate(config: RunConfig) -> SimResult:
     )
 
 
-def run(law: str = "robust_adrc", preset: str = "default", **values: Any) -> SimResult:
+def run(law: str = "robust_adrc", preset: str = "default", progress: Callable[[float], None] | None = None,
+        **values: Any) -> SimResult:
     """Validate NAME=VALUE pairs and simulate: ``run("ladrc", omega_c=20, duration=5)``."""
-    return simulate(RunConfig.from_values(law, preset, **values))
+    return simulate(RunConfig.from_values(law, preset, **values), progress)
 

@@ -66,11 +66,14 @@ def test_text_output_lists_parameter_changes_and_notes(capsys, tmp_path, sim2):
     assert code == 0 and "/controller set Ks = " in out and "/eso set omega0 = " in out
 
 
-def test_long_reads_report_progress_every_10_percent(capsys, bag10, monkeypatch):
+def test_long_reads_report_progress_every_10_percent_on_a_terminal_only(capsys, bag10, monkeypatch):
     monkeypatch.setattr(raw_module, "PROGRESS_MIN_MESSAGES", 0)
     _, _, err = analyze_cli(capsys, bag10, "--json")
-    steps = [line.rsplit(" ", 2)[-2] for line in err.splitlines() if "reading" in line]
-    assert steps == [str(p) for p in range(10, 101, 10)]
+    assert "reading" not in err  # not a terminal: quiet, as before
+    monkeypatch.setattr(sys.stderr, "isatty", lambda: True, raising=False)
+    _, _, err = analyze_cli(capsys, bag10, "--json")
+    shown = [part for part in err.split("\r\033[K") if "reading" in part]  # redrawn in place
+    assert [part.rsplit(" ", 2)[-2] for part in shown] == [str(p) for p in range(10, 101, 10)]
 
 
 # --- re-estimation (Table III question) ---------------------------------------------------------------

@@ -8,7 +8,12 @@ from __future__ import annotations
 
 import json
 import os
+import pty
+import re
+import select
 import signal
+import subprocess
+import time
 
 import pytest
 import yaml
@@ -31,6 +36,40 @@ def test_lockstep_launch_tracks_and_matches_the_batch_simulation(ros_env):
     # same core objects in the same order: the graph reproduces the batch loop
     assert graph["MAE"] == pytest.approx(batch["MAE"], rel=1e-6, abs=1e-12)
     assert graph["RMSE"] == pytest.approx(batch["RMSE"], rel=1e-6, abs=1e-12)
+    # no terminal, no status line
+    assert "sim time" not in done.stderr and "\033[K" not in done.stdout + done.stderr
+
+
+def in_a_terminal(argv: list[str], env: dict[str, str], timeout: float = 300.0) -> tuple[int, str]:
+    """Run ``argv`` with a pseudo-terminal as its stdin, stdout and stderr: (exit code, all it wrote)."""
+    main, child = pty.openpty()
+    proc = subprocess.Popen(argv, stdin=child, stdout=child, stderr=child, env=env, start_new_session=True)
+    os.close(child)
+    out = b""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        ready, _, _ = select.select([main], [], [], end - time.monotonic())
+        if not ready:
+            break
+        try:
+            data = os.read(main, 65536)
+        except OSError:  # EIO: the terminal's last writer has gone
+            break
+        if not data:
+            break
+        out += data
+    os.close(main)
+    return proc.wait(timeout=60), out.decode(errors="replace")
+
+
+def test_on_a_terminal_a_launch_shows_sim_time_rate_and_eta_without_garbling_the_log(ros_env):
+    code, out = in_a_terminal([flexlink_path(), "launch", "sim_robust_adrc", "--duration", "2"], ros_env)
+    assert code == 0, out
+    assert re.search(r"launch: sim time \d\.\d/2 s, \d+\.\d\dx real time, ETA \d+ s", out), out[-2000:]
+    # every log line arrives whole: the status is erased before it, never inside it
+    summary = re.search(r"\[plant\]: run summary (\{[^\r\n]*\})\r?\n", out)
+    assert summary and json.loads(summary.group(1))["steps"] == 2000
+    assert not re.search(r"[^\n]\r\033\[K\r?\n", out), "a line was erased before its end"
 
 
 def test_a_dying_node_stops_the_graph_and_is_named_with_its_last_log_lines(ros_env, tmp_path):

@@ -187,3 +187,10 @@ def test_every_law_sees_the_quantised_hub_angle():
         assert not np.array_equal(r.tau, run(law, duration=1.0).tau)
     r = run("robust_adrc", duration=1.0, encoder_counts=4096, omega0=50.0)
     assert np.max(np.abs(r.est[:, 0] - r.q[:, 0])) < 5 * step
+
+
+def test_simulate_reports_its_progress_each_simulated_second():
+    seen: list[float] = []
+    with_progress = run("robust_adrc", progress=seen.append, duration=3.0)
+    assert seen == pytest.approx([0.0, 1.0, 2.0, 3.0])  # samples 0, 1000, 2000, 3000 of 3001
+    np.testing.assert_array_equal(with_progress.q, run("robust_adrc", duration=3.0).q)  # and changes nothing

@@ -22,6 +22,7 @@ from flexlink.analysis.load import load_run
 from flexlink.analysis.report import fmt, labels, write_report
 from flexlink.errors import ParameterError
 from flexlink.metrics import print_table
+from flexlink.progress import StatusLine
 
 #: the paper's Table III bandwidths [rad/s] are 150, 200, 250; any positive list is accepted.
 ESO_OPTION = "omega0="
@@ -58,8 +59,9 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
     return p
 
 
-def _progress(bag: str) -> Any:
-    return lambda text: print(f"flexlink analyze: {bag}: {text}", file=sys.stderr, flush=True)
+def _progress(status: StatusLine, bag: str) -> Any:
+    """Progress of a long read or re-estimation on the terminal's status line; nothing off a terminal."""
+    return lambda text: status.show(f"{bag}: {text}")
 
 
 def _print_text(results: Sequence[Result]) -> None:
@@ -96,12 +98,14 @@ def cmd_analyze(args: argparse.Namespace) -> int:
     if args.b0 is not None and not omega0s:
         raise ParameterError("--b0: only used with --eso omega0=LIST")
     results = []
+    status = StatusLine("flexlink analyze")
     for bag in args.bags:
-        progress = _progress(bag)
+        progress = _progress(status, bag)
         run = load_run(bag, namespace=args.namespace, progress=progress)
         if omega0s and run.t.size >= 200_000:
             progress(f"re-estimating with omega0 = {', '.join(f'{w:g}' for w in omega0s)} rad/s")
         results.append(analyze(run, omega0s, args.b0))
+    status.clear()
     if args.report is not None:
         path = write_report(results, args.report)
         print(f"flexlink analyze: report written to {path}", file=sys.stderr)
