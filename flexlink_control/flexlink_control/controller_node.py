@@ -154,6 +154,9 @@ class ControllerNode(Node):
         newest_only(self.create_subscription(EsoEstimate, "eso/estimate", self._on_estimate, INPUT_QOS))
         newest_only(self.create_subscription(Reference, "reference", self._on_reference, INPUT_QOS))
         newest_only(self.create_subscription(JointState, "joint_states", self._on_state, INPUT_QOS))
+        gains = ", ".join(f"{k} = {v:g}" for k, v in self.law.params.items() if isinstance(v, float | int))
+        self.get_logger().info(f"{self.law.name} law ({gains}); a torque_command per sample from "
+                               f"{', '.join(self._names)}")
 
     # --- parameters -----------------------------------------------------------------------------------
     def _make_law(self, values: dict, model: ArmModel) -> Law:

@@ -55,6 +55,8 @@ class EsoNode(Node):
         self._last_ns = -1
         self._pub = self.create_publisher(EsoEstimate, "eso/estimate", CONTROL_QOS)
         self.create_subscription(JointState, "joint_states", self._on_state, INPUT_QOS)
+        self.get_logger().info(f"ESO omega0 = {self.p['omega0']:g} rad/s, b0 = {self.p['b0']:g}, h = "
+                               f"{self.p['h']:g} s; starts at the first joint_states' hub angle")
 
     def _retune(self, changes: dict, merged: dict) -> None:
         if self.eso is not None:

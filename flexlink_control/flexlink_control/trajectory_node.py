@@ -25,6 +25,12 @@ from flexlink.ros.qos import CONTROL_QOS, INPUT_QOS
 from flexlink.trajectory import TRAJECTORY_PARAMS, make_trajectory
 from flexlink_msgs.msg import Reference
 
+PROFILE_KEYS = {  # the parameters each profile uses, for the start-up line
+    "quintic": ("q0", "q1", "T", "t0"),
+    "step": ("q0", "q1", "omega_p", "t0"),
+    "sine": ("q0", "amplitude", "frequency", "fade", "t0"),
+}
+
 
 class TrajectoryNode(Node):
     def __init__(self, **kwargs) -> None:
@@ -34,6 +40,9 @@ class TrajectoryNode(Node):
         self._origin_ns: int | None = None
         self._pub = self.create_publisher(Reference, "reference", CONTROL_QOS)
         self.create_subscription(JointState, "joint_states", self._on_state, INPUT_QOS, raw=True)
+        shown = ", ".join(f"{k} = {self.p[k]:g}" for k in PROFILE_KEYS[self.p["profile"]])
+        self.get_logger().info(f"{self.p['profile']} reference ({shown}); its time 0 is the first "
+                               "joint_states")
 
     def _rebuild(self, changes: dict, merged: dict) -> None:
         self.profile = make_trajectory(**merged)

@@ -18,7 +18,7 @@ from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 
 from flexlink.analysis import load_run
-from flexlink.bag import open_reader, read_mcap
+from flexlink.bag import open_reader, read_mcap, typestore
 from flexlink.scene import ArmScene
 from flexlink.viewer import SCENE_TOPIC
 
@@ -70,6 +70,12 @@ def test_launch_record_counts_and_reports_no_loss(ros_env, tmp_path):
     got = messages(bag, GRAPH)
     # every sample is in the bag; state 0 may appear twice, as the plant re-sends it until the loop closes
     assert all(1001 <= len(v) <= 1002 for v in got.values()), {t: len(v) for t, v in got.items()}
+    # and /rosout holds every line the plant logged, the ones before the recorder matched it included
+    logged = [line.split("[plant]: ", 1)[1] for line in done.stdout.splitlines() if "[plant]: " in line]
+    store = typestore()
+    recorded = [m.msg for m in (store.deserialize_cdr(d, "rcl_interfaces/msg/Log")
+                                for d in messages(bag, {"/rosout"})["/rosout"]) if m.name == "plant"]
+    assert len(logged) >= 3 and recorded == logged
 
 
 def test_recorder_killed_with_sigkill_leaves_the_complete_chunks_readable(ros_env, tmp_path):
@@ -114,6 +120,10 @@ def test_play_while_recording_reproduces_payloads_and_order(ros_env, tmp_path):
             timeout=300,
         )
         assert played.returncode == 0, played.stderr
+        # it says what it plays and what it played (no status line: not a terminal)
+        said = played.stderr
+        assert re.search(r"playing .*reference: \d+ messages on 5 topics, \d+\.\d s of the bag at 4x", said)
+        assert re.search(r"played \d+ messages in \d+\.\d s", played.stderr) and "\033[K" not in played.stderr
         os.killpg(rec.popen.pid, signal.SIGINT)  # a clean stop closes the bag
         assert rec.finish(timeout=60) == 0
     finally:

@@ -8,6 +8,7 @@ message so nodes with use_sim_time follow the replay.
 
 from __future__ import annotations
 
+import sys
 import time
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -18,6 +19,7 @@ from rosgraph_msgs.msg import Clock
 
 from flexlink.bag import open_reader
 from flexlink.errors import ParameterError
+from flexlink.progress import StatusLine, eta_text
 from flexlink.ros.qos import CLOCK_QOS, reliable
 from flexlink.ros.recorder import message_class
 
@@ -25,6 +27,7 @@ if TYPE_CHECKING:
     from flexlink.ros.view import LiveView
 
 PLAY_QOS = reliable(1000)
+STATUS_EVERY = 500  # messages between redraws of the terminal's status line
 MATCH_TIMEOUT = 5.0  # s to wait for subscribers before the first message (a recorder starting up)
 
 
@@ -46,6 +49,7 @@ def play(
     reader = open_reader(bag)
     rclpy.init()
     node = Node("flexlink_player")
+    status = StatusLine("bag play")
     try:
         connections = [c for c in reader.connections if topics is None or c.topic in topics]
         missing = sorted(set(topics or ()) - {c.topic for c in connections})
@@ -60,11 +64,19 @@ def play(
         clock_pub = node.create_publisher(Clock, "/clock", CLOCK_QOS) if clock else None
         _wait_for_subscribers(node, publishers.values())
         first = reader.start_time + int(start * 1e9)
+        span = (reader.end_time - first) * 1e-9
+        total = sum(c.msgcount for c in connections)
+        print(f"playing {bag}: {total} messages on {len(connections)} topics, {span:.1f} s of the bag at "
+              f"{rate:g}x" + (", looping (Ctrl-C stops)" if loop else ""), file=sys.stderr, flush=True)
+        sent, began = 0, time.monotonic()
         while True:
             origin = None
             for conn, stamp, data in reader.messages(connections=connections, start=first):
                 if origin is None:
                     origin = (stamp, time.monotonic())
+                elif status.active and sent % STATUS_EVERY == 0:
+                    status.show(f"bag time {eta_text((stamp - first) * 1e-9, span, rate)}")
+                sent += 1
                 delay = origin[1] + (stamp - origin[0]) * 1e-9 / rate - time.monotonic()
                 if delay > 0:
                     time.sleep(delay)  # pacing to the recorded spacing, not synchronisation
@@ -77,8 +89,11 @@ def play(
                 break
         for pub in publishers.values():
             pub.wait_for_all_acked()
+        status.clear()
+        print(f"played {sent} messages in {time.monotonic() - began:.1f} s", file=sys.stderr)
         return 0
     except KeyboardInterrupt:
+        status.clear()
         return 130
     finally:
         reader.close()

@@ -26,7 +26,7 @@ import time
 from collections.abc import Mapping
 from pathlib import Path
 
-from rclpy.qos import QoSProfile
+from rclpy.qos import DurabilityPolicy, QoSProfile
 from rosbags.rosbag2.metadata import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 
 from flexlink.bag import BagWriter, Topic
@@ -37,6 +37,9 @@ from flexlink.ros.qos import reliable
 # reliable and deep: a recorder that falls briefly behind a 1 kHz burst must not lose samples; volatile so
 # it matches every publisher (transient-local ones such as /rosout included)
 RECORD_QOS = reliable(10000)
+# /rosout writers are transient-local (rcl's rosout profile: depth 1000, lifespan 10 s): a transient-local
+# reader, as rosbag2's adapted QoS, also gets lines a node logged before discovery matched the recorder
+ROSOUT_RECORD_QOS = reliable(1000, DurabilityPolicy.TRANSIENT_LOCAL)
 # topics whose CDR starts with a builtin_interfaces/Time (a Header's stamp, or /clock's time) after the
 # 4-byte encapsulation header: one message per sample stamp t_k
 STAMPED = (
@@ -137,7 +140,7 @@ class Recorder(ObserverNode):
             message_class(msgtype),
             name,
             lambda data, t=resolved, m=msgtype: self._on_message(t, m, data),
-            RECORD_QOS,
+            ROSOUT_RECORD_QOS if resolved == "/rosout" else RECORD_QOS,
             raw=True,
         )
 
