@@ -363,19 +363,11 @@ def _yield_cpu(nice: int) -> None:
 
 
 def cmd_view(args: argparse.Namespace) -> int:
-    from flexlink.ros.param_client import ParamClient, ParamError
-    from flexlink.ros.view import ARM_NAMES, VIEW_NICE
+    from flexlink.ros.view import VIEW_NICE
 
     _yield_cpu(VIEW_NICE)  # forwarding is for eyes: the loop's processes come first when the CPU is short
-    plant = args.plant if args.plant.startswith("/") else f"{args.namespace.rstrip('/')}/{args.plant}"
     view = _start_view(args, subscribe=True, plant=args.plant, namespace=args.namespace)
     try:
-        try:  # a running plant's arm; a plant started later declares it on /parameter_events
-            with ParamClient(plant, timeout=args.spin_time) as client:
-                view.use_arm(client.values(sorted(ARM_NAMES)))
-        except ParamError as exc:
-            print(f"live view: {exc}; drawing Table I's arm until the plant declares its parameters",
-                  file=sys.stderr)
         end = None if args.duration is None else time.monotonic() + args.duration
         while end is None or time.monotonic() < end:
             time.sleep(0.2)  # serving happens on the view's threads; this only waits for Ctrl-C or the end
@@ -586,7 +578,6 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scene-rate", type=float, default=30.0, help="scene frames per second (default 30)")
     p.add_argument("--plant", default="plant", help="the node whose arm parameters draw the scene")
     p.add_argument("--namespace", default="", help="the graph's namespace, e.g. /arm1")
-    p.add_argument("--spin-time", type=float, default=2.0, help="s to wait for the plant's parameters")
     p.add_argument("--duration", type=float, help="stop after this many s (default: until Ctrl-C)")
     p.set_defaults(func=cmd_view)
 

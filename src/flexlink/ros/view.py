@@ -8,9 +8,9 @@ joint_states and reference (flexlink.scene, flexlink.viewer) at most ``scene_rat
 sample time. The loop's topics go out whole; only the scene is decimated, and joint_states is decoded only
 for the frames drawn.
 
-The arm's geometry (L, rc and the mode shapes, which depend on the payload) is the plant's: the view reads
-the plant's parameter declarations and changes from /parameter_events (a launch starts the view before
-the plant), and `flexlink view` asks a running plant for them first. Until then, and for a bag, Table I.
+The arm's geometry (L, rc and the mode shapes, which depend on the payload) is the plant's: the view asks
+the plant's get_parameters service once a second until it answers (a launch starts the view before the
+plant), then follows /parameter_events. Until then, and for a bag, Table I.
 
 The view is an observer (flexlink.ros.observer): a node on its own context and spin thread. It subscribes
 to a ROS topic only while a Foxglove client subscribes to its channel (joint_states and reference while
@@ -24,9 +24,11 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Mapping
+from typing import Any
 
 import foxglove
 from rcl_interfaces.msg import ParameterEvent
+from rcl_interfaces.srv import GetParameters
 from rclpy.parameter import parameter_value_to_python
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
@@ -45,6 +47,7 @@ from flexlink_msgs.msg import Reference
 # best effort: a viewer that falls behind drops samples, it never holds a publisher back
 VIEW_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT)
 SCENE_INPUTS = ("joint_states", "reference")  # the graph roles the scene is drawn from
+ASK_PERIOD = 1.0  # s between asks for the plant's arm parameters until it answers
 VIEW_NICE = 10  # `flexlink view` runs at this nice: behind the loop's processes when the CPU is short
 DEFAULT_PORT = 8765  # the Foxglove app's default connection (ws://localhost:8765)
 ARM_NAMES = frozenset(s.name for s in ARM_PARAMS)
@@ -108,11 +111,29 @@ class LiveView(ObserverNode):
             self._roles[resolved] = graph_role(resolved)
             self._types[resolved], self._names[resolved] = msgtype, name
         self._subscribe = subscribe
-        if subscribe:
-            self.node.create_subscription(ParameterEvent, "/parameter_events", self._on_parameters, VIEW_QOS)
         self._changed = self.node.create_guard_condition(self._reconcile)
         self._plant = self.node.resolve_topic_name(plant)  # the plant's full node name, as events carry it
+        if subscribe:
+            self.node.create_subscription(ParameterEvent, "/parameter_events", self._on_parameters, VIEW_QOS)
+            self._ask = self.node.create_client(GetParameters, f"{self._plant}/get_parameters")
+            self._asking = self.node.create_timer(ASK_PERIOD, self._ask_plant)
         self.start()
+
+    def _ask_plant(self) -> None:
+        """Ask the plant for its arm once its service is up; the answer stops the asking."""
+        if not self._ask.service_is_ready():
+            return
+        names = sorted(ARM_NAMES)
+        future = self._ask.call_async(GetParameters.Request(names=names))
+
+        def answered(f: Any) -> None:
+            if f.result() is not None and self._asking is not None:
+                self.node.destroy_timer(self._asking)
+                self._asking = None
+                self.use_arm(dict(zip(names, (parameter_value_to_python(v) for v in f.result().values),
+                                      strict=True)))
+
+        future.add_done_callback(answered)
 
     def watch(self, client: int, topic: str, on: bool) -> None:
         """A Foxglove client (un)subscribed to ``topic``'s channel (called on foxglove-sdk's threads)."""
