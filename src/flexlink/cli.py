@@ -244,6 +244,8 @@ def cmd_launch(args: argparse.Namespace) -> int:
                     print_table({f"{graph.source.stem} ({mode})": table})
         return 0
     except KeyboardInterrupt:
+        if ticker is not None:
+            ticker.stop()  # the status line off before the message
         print("flexlink launch: interrupted, nodes stopped", file=sys.stderr)
         return 130
     finally:

@@ -4,11 +4,11 @@ plant's parameter service, and refuses bad options before serving anything."""
 from __future__ import annotations
 
 import pytest
-from flexlink_sim.plant_node import PlantNode
 
 from flexlink.errors import ParameterError
 from flexlink.model import TABLE_I
 from flexlink.ros.view import LiveView
+from flexlink_sim.plant_node import PlantNode
 
 
 def test_the_view_draws_the_arm_the_plant_has(ros, monkeypatch):
