@@ -7,9 +7,12 @@ at the sample. The observer starts at the first sample's measured angle.
 Gaps: the observer advances by the stamp difference, in whole periods h counted from the first sample's
 stamp (ESO.update with ``periods``: the gap's own discretisation), so a sample lost, or a period the plant
 integrated without publishing (an overrun), does not put its model of time off by a period. A stamp more
-than ``max_gap`` after the last one is refused (one far-future stamp cannot move the observer's time base
-ahead of every later sample); ``GAP_RESYNC`` consecutive refusals mean time really moved on (a restarted
-plant), and the observer restarts at the measured angle.
+than ``max_gap`` after the last one is held until the next sample tells what it was: a next sample on the
+old time base shows it a bad stamp (refused: one far-future stamp cannot move the observer's time base
+ahead of every later sample); a next sample within ``max_gap`` after it shows that time really moved on
+(a starved realtime plant stalled 0.144 s on CI), and both are used: the gap is bridged by the gap's own
+discretisation, the state kept, or, beyond ``RESTART_GAP`` (a restarted plant), the observer restarts at the
+measured angle. (Before, ten refusals in a row restarted it: 10 ms without estimates, then a bump.)
 
 Bad input: a JointState with wrong names or lengths, non-finite values or a stamp older than the last
 one is rejected (counted, throttled warning; the estimate is unchanged and nothing is published). A
@@ -26,18 +29,19 @@ from sensor_msgs.msg import JointState
 
 from flexlink.control import ESO, ESO_PARAMS
 from flexlink.params import ParamSpec
-from flexlink.ros.convert import MessageError, eso_estimate, joint_sample, seconds_to_ns
+from flexlink.ros.convert import JointSample, MessageError, eso_estimate, joint_sample, seconds_to_ns
 from flexlink.ros.node_main import run_node
 from flexlink.ros.params import declare_specs
 from flexlink.ros.qos import CONTROL_QOS, INPUT_QOS
 from flexlink_msgs.msg import EsoEstimate
 
 NODE_PARAMS = (
-    ParamSpec("max_gap", 0.1, "a sample stamped more than this after the last one is refused as a bad stamp "
-              "(GAP_RESYNC in a row restart the observer)", "s", low=0.0, low_open=True),
+    ParamSpec("max_gap", 0.1, "a sample stamped more than this after the last one is held: refused as a "
+              "bad stamp unless the next sample follows it (then the gap is bridged)", "s", low=0.0,
+              low_open=True),
 )
 READ_ONLY = ("h",)
-GAP_RESYNC = 10  # consecutive samples beyond max_gap that restart the observer at the measured angle
+RESTART_GAP = 1.0  # s: a confirmed gap longer than this restarts the observer at the measured angle
 
 
 class EsoNode(Node):
@@ -47,7 +51,7 @@ class EsoNode(Node):
         self.eso: ESO | None = None
         self.rejected = 0
         self.gaps = 0  # samples that came more than one period after the last
-        self._beyond = 0  # consecutive samples beyond max_gap
+        self._held: JointSample | None = None  # a sample beyond max_gap, until the next one tells
         self._h_ns = seconds_to_ns(self.p["h"])
         self._origin_ns = 0  # stamp of the sample the observer started at
         self._k = 0  # index of the last sample on that time base
@@ -74,20 +78,35 @@ class EsoNode(Node):
         if s.ns < self._last_ns:
             self._reject(f"time went backwards: stamp {s.ns * 1e-9:.6f} s after {self._last_ns * 1e-9:.6f} s")
             return
+        max_gap = seconds_to_ns(self.p["max_gap"])
+        held, self._held = self._held, None
+        if held is not None:
+            if 0 < s.ns - held.ns <= max_gap:  # on the held sample's time base: time moved on
+                gap = (held.ns - self._last_ns) * 1e-9
+                if gap > RESTART_GAP:
+                    self.get_logger().warning(f"samples resumed {gap:.3f} s after the last: the observer "
+                                              f"restarts at the measured angle")
+                    self.eso = None
+                else:
+                    self.get_logger().warning(f"a gap of {gap:.3f} s in joint_states (beyond max_gap = "
+                                              f"{self.p['max_gap']:g} s): bridged", throttle_duration_sec=1.0)
+                self._use(held)
+            else:
+                ahead = (held.ns - self._last_ns) * 1e-9
+                self._reject(f"stamp {held.ns * 1e-9:.6f} s was {ahead:.3f} s after the last "
+                             f"({self._last_ns * 1e-9:.6f} s), beyond max_gap = {self.p['max_gap']:g} s, "
+                             f"and the next sample is not after it")
+        if self.eso is not None and s.ns - self._last_ns > max_gap:
+            self._held = s  # a bad stamp or a real gap: the next sample tells
+            return
+        self._use(s)
+
+    def _use(self, s: JointSample) -> None:
+        """Advance the observer to sample ``s`` (started at it if it has no state) and publish."""
         # the sample's index on the time base of the first one: jitter in a realtime stamp (published late
         # by less than h/2) does not count as a gap, while a period integrated unpublished does
         k = round((s.ns - self._origin_ns) / self._h_ns)
         periods = max(1, k - self._k)
-        if self.eso is not None and s.ns - self._last_ns > seconds_to_ns(self.p["max_gap"]):
-            self._beyond += 1
-            if self._beyond < GAP_RESYNC:
-                self._reject(f"stamp {s.ns * 1e-9:.6f} s is {(s.ns - self._last_ns) * 1e-9:.3f} s after the "
-                             f"last ({self._last_ns * 1e-9:.6f} s), beyond max_gap = {self.p['max_gap']:g} s")
-                return
-            self.get_logger().warning(f"{GAP_RESYNC} samples in a row beyond max_gap: time moved on, the "
-                                      f"observer restarts at the measured angle")
-            self.eso = None
-        self._beyond = 0
         if self.eso is None:
             self.eso = ESO(self.p["omega0"], self.p["b0"], self.p["h"], x1=s.q[0])
             self._origin_ns, self._k, k, periods = s.ns, -1, 0, 1

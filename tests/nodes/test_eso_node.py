@@ -73,7 +73,8 @@ def test_bad_joint_states_are_rejected_and_leave_the_estimate_unchanged(ros, eso
     # its values were not used, but its period passed: the observer advances two periods from state 1
     assert (est.x1_hat, est.x2_hat, est.f_hat) == core.update(2e-3, 0.2, periods=2)
     assert node.rejected == 1
-    warning = ros.wait_for(lambda: [m.msg for m in rosout.snapshot() if m.name == "eso"], what="a warning")
+    warning = ros.wait_for(lambda: [m.msg for m in rosout.snapshot() if m.name == "eso" and m.level >= 30],
+                           what="a warning")
     assert reason in warning[0] and "rejected joint_states" in warning[0]
 
 
@@ -115,3 +116,31 @@ def test_a_gap_advances_the_observer_by_the_stamp_difference_and_a_far_future_st
     est = send(state(4, 0.0103, 0.2), 3)  # the next good sample is accepted, one period on
     assert node.rejected == rejected + 1 and to_ns(est.header.stamp) == 4 * 1_000_000
     assert (est.x1_hat, est.x2_hat, est.f_hat) == core.update(0.0103, 0.2)
+
+
+def test_a_real_gap_is_bridged_once_the_next_sample_follows_it(eso_graph):
+    # a starved realtime plant stalled 0.144 s: the sample after the stall is held (it could be a bad stamp),
+    # the next one, 1 ms later, shows time moved on, and both are used: the observer crosses the gap with
+    # the gap's own discretisation and keeps its state (no restart, no bump)
+    node, send, estimates = eso_graph
+    core = ESO(DEFAULTS["omega0"], DEFAULTS["b0"], DEFAULTS["h"], x1=0.01)
+    for k in range(3):
+        send(state(k, 0.01 + 1e-4 * k, 0.2), k + 1)
+        core.update(0.01 + 1e-4 * k, 0.2)
+    send.publish(state(146, 0.03, 0.2))  # 0.144 s after sample 2: held, nothing published yet
+    est = send(state(147, 0.0302, 0.2), 5)
+    assert [to_ns(e.header.stamp) for e in estimates.snapshot()[-2:]] == [146_000_000, 147_000_000]
+    core.update(0.03, 0.2, periods=144)
+    assert (est.x1_hat, est.x2_hat, est.f_hat) == core.update(0.0302, 0.2)
+    assert node.rejected == 0 and node.eso is not None
+
+
+def test_a_gap_beyond_the_restart_gap_restarts_the_observer_at_the_measured_angle(eso_graph):
+    node, send, _ = eso_graph
+    send(state(0, 0.01, 0.2), 1)
+    send(state(1, 0.0101, 0.2), 2)
+    send.publish(state(5001, 0.5, 0.0))  # 5 s later: a restarted plant
+    est = send(state(5002, 0.5, 0.0), 4)
+    restarted = ESO(DEFAULTS["omega0"], DEFAULTS["b0"], DEFAULTS["h"], x1=0.5)
+    restarted.update(0.5, 0.0)
+    assert (est.x1_hat, est.x2_hat, est.f_hat) == restarted.update(0.5, 0.0)
