@@ -16,20 +16,16 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
+# light imports only: every command's parser is built at each start (the ROS commands start in ~0.6 s, not
+# 2 s); the model, the simulation, scipy and matplotlib load in the commands that use them
 from flexlink import reproduce
 from flexlink.analysis.command import register as register_analyze
-from flexlink.control.laws import satisfies_a2
+from flexlink.control.laws import LAW_NAMES as LAWS
 from flexlink.control.presets import PAPER, PRESETS
-from flexlink.control.stability import certify
 from flexlink.errors import FlexlinkError, InputError, ParameterError
-from flexlink.metrics import print_table
-from flexlink.model.arm import ArmModel, ArmParameters
 from flexlink.proc import install_signal_handlers
 from flexlink.progress import StatusLine, Ticker, eta_text
 from flexlink.ros.launcher import LAYOUTS
-from flexlink.sim import LAWS, SIM_PARAMS, RunConfig, run
 
 
 def parse_assignments(items: Sequence[str]) -> dict[str, Any]:
@@ -51,7 +47,7 @@ def parse_assignments(items: Sequence[str]) -> dict[str, Any]:
 
 
 def _jsonable(value: Any) -> Any:
-    if isinstance(value, np.ndarray):
+    if hasattr(value, "tolist"):  # numpy arrays and scalars
         return value.tolist()
     if isinstance(value, float) and not math.isfinite(value):
         return None
@@ -59,6 +55,11 @@ def _jsonable(value: Any) -> Any:
 
 
 def cmd_model(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from flexlink.control.laws import satisfies_a2
+    from flexlink.model.arm import ArmModel, ArmParameters
+
     params = ArmParameters.from_values(**parse_assignments(args.assignments))
     m = ArmModel(params)
     K = np.zeros((m.n, m.n))
@@ -106,6 +107,11 @@ def _sim_progress(status: StatusLine, label: str, duration: float) -> Callable[[
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from flexlink.metrics import print_table
+    from flexlink.sim import SIM_PARAMS, run
+
     values = parse_assignments(args.assignments)
     if args.duration is not None:
         values["duration"] = args.duration
@@ -171,6 +177,9 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
 
 def cmd_stability(args: argparse.Namespace) -> int:
+    from flexlink.control.stability import certify
+    from flexlink.sim import RunConfig
+
     config = RunConfig.from_values(args.law, args.preset, **parse_assignments(args.assignments))
     certificate = certify(config, args.delay)
     print(json.dumps(certificate.to_json()) if args.json else certificate.table())
@@ -241,6 +250,8 @@ def cmd_launch(args: argparse.Namespace) -> int:
                     f"{counts['aligned']} aligned by stamp"
                 )
                 if table:
+                    from flexlink.metrics import print_table
+
                     print_table({f"{graph.source.stem} ({mode})": table})
         return 0
     except KeyboardInterrupt:

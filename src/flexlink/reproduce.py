@@ -39,7 +39,6 @@ from typing import Any
 import numpy as np
 
 from flexlink.errors import ModelError, ParameterError
-from flexlink.sim import run as simulate_run
 from flexlink.trajectory import TRAJECTORY_PARAMS
 
 WHAT = ("table2", "table3", "table4", "table5", "table6", "fig8", "fig12")
@@ -215,6 +214,8 @@ def execute(run: Run) -> dict[str, Any]:
     """The run's result in the JSON shape of ``flexlink simulate --json`` (+ chatter, the series). A run
     whose state left the model's range is a result too: every error infinite, ``diverged`` says when."""
     try:
+        from flexlink.sim import run as simulate_run  # (here: `flexlink --help` needs no simulation)
+
         r = simulate_run(run.law, run.preset, **run.values)
     except ModelError as err:
         inf = math.inf

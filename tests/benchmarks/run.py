@@ -253,6 +253,12 @@ def bench_virtual_rig() -> None:
              command_age_ms_max=float(ages.max()), armed_seconds=armed_s,
              command_gap_ms_p99=bridge["command_gap_ms_p99"], samples_missed=bridge["samples_missed"],
              cpu_ms_per_s=run.cpu_ms_per_s)
+        from flexlink.analysis import analyze, load_run
+
+        q_r = analyze(load_run(bag)).metrics["q_r"]
+        emit("virtual_rig_tracking_rmse", q_r["RMSE"], "rad",
+             goal="<= 0.002 (0.38 mrad measured on a machine that held 1 kHz)", SSE=q_r["SSE"],
+             MAE=q_r["MAE"])
 
         bag = Path(tmp) / "killed"
         kill = Run("virtual_robust_adrc", "--record", str(bag))

@@ -39,6 +39,11 @@ ROOT = Path(__file__).resolve().parents[2]
 RUN_TIMEOUT = 180.0  # s: a graph run that has not ended by then is killed and the case fails
 ORPHAN_GOAL_S = 1.0  # s: nodes end this soon after their launcher (issue 10)
 TIMING_GOALS = True  # judge the timing goals (make faults); the quick cases in make test only wait
+# a hostile publisher's rate [Hz]; make test's quick case floods at 2 kHz: at 10 kHz the flooding process
+# itself took a core of this 2-core machine, the starved controller answered 123 of 4449 samples and the
+# arm left the model's range (the plant's exit 1), which is a machine too small for the flood, not garbage
+# reaching the plant
+HOSTILE_RATE = 10_000.0
 
 
 @dataclass
@@ -537,7 +542,7 @@ def _hostile_case(topic: str) -> Outcome:
     with recorded("sim_robust_adrc", "--mode", "realtime", "--duration", "10") as (env, g, bag):
         g.until("time starts")
         time.sleep(1.0)
-        sent = _hostile(env, topic, make(), seconds=3.0, rate=10_000.0)
+        sent = _hostile(env, topic, make(), seconds=3.0, rate=HOSTILE_RATE)
         code = g.finish()
         summary = g.run.summary("plant")
         from flexlink.analysis.load import load_run
@@ -569,7 +574,7 @@ def _hostile_case(topic: str) -> Outcome:
 for _topic, (_, _what) in HOSTILE.items():
     case(
         "messages",
-        f"sim realtime: a foreign publisher on {_topic} at 10 kHz: {_what}",
+        f"sim realtime: a foreign publisher flooding {_topic}: {_what}",
         "refused and counted, throttled warning; no NaN or out-of-range torque reaches the plant; "
         "nothing crashes (exit 0)",
         quick=_topic == "torque_command",
@@ -579,7 +584,7 @@ for _topic, (_, _what) in HOSTILE.items():
 
 @case(
     "messages",
-    "virtual rig: a foreign publisher on torque_command at 10 kHz: NaN, +-inf, 1e308, +-1e9",
+    "virtual rig: a foreign publisher flooding torque_command: NaN, +-inf, 1e308, +-1e9",
     "refused by the bridge; the applied voltage stays finite and within voltage_limit (6 V)",
     injected=6,
 )
@@ -587,7 +592,7 @@ def _rig_hostile() -> Outcome:
     with recorded("virtual_robust_adrc", "--duration", "10") as (env, g, bag):
         g.until("armed")
         time.sleep(1.0)
-        sent = _hostile(env, "torque_command", _float_garbage(), seconds=3.0, rate=10_000.0)
+        sent = _hostile(env, "torque_command", _float_garbage(), seconds=3.0, rate=HOSTILE_RATE)
         code = g.finish()
         volts = [m.voltage_applied for m in bridge_statuses(bag)]
         ok = code == 0 and finite_bounded(volts, 6.0)

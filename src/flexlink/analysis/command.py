@@ -15,14 +15,13 @@ import argparse
 import json
 import sys
 from collections.abc import Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from flexlink.analysis.evaluate import Result, analyze
-from flexlink.analysis.load import load_run
-from flexlink.analysis.report import fmt, labels, write_report
 from flexlink.errors import ParameterError
-from flexlink.metrics import print_table
 from flexlink.progress import StatusLine
+
+if TYPE_CHECKING:
+    from flexlink.analysis.evaluate import Result
 
 #: the paper's Table III bandwidths [rad/s] are 150, 200, 250; any positive list is accepted.
 ESO_OPTION = "omega0="
@@ -65,6 +64,8 @@ def _progress(status: StatusLine, bag: str) -> Any:
 
 
 def _print_text(results: Sequence[Result]) -> None:
+    from flexlink.analysis.report import fmt, labels
+    from flexlink.metrics import print_table
 
     names = labels(results)
     for name, r in zip(names, results, strict=True):
@@ -92,6 +93,10 @@ def _print_text(results: Sequence[Result]) -> None:
 
 def cmd_analyze(args: argparse.Namespace) -> int:
     """Handler of `flexlink analyze`; returns the exit code (0), raises AnalysisError / ParameterError."""
+    from flexlink.analysis.evaluate import analyze
+    from flexlink.analysis.load import load_run
+    from flexlink.analysis.report import write_report
+
     omega0s = parse_omega0s(args.eso) if args.eso is not None else []
     if args.b0 is not None and not 0 < args.b0 < float("inf"):
         raise ParameterError(f"--b0: must be finite and > 0 rad/(N m s^2), got {args.b0:g}")

@@ -40,6 +40,9 @@ from flexlink.errors import InputError
 from flexlink.ros.executor import LeanExecutor
 
 SPIN_TIME = 5.0  # s: how long discovery may take before a name is declared unknown (2 s missed a busy graph)
+# s without a new node before the list is taken as complete: each process (DDS participant) brings its nodes
+# at once, but a loaded CI machine discovered the sim container's over 1 s after the live view's
+NODES_QUIET = 2.0
 
 
 class IntrospectError(InputError):
@@ -429,7 +432,7 @@ def topic_pub(
 def node_list(out: TextIO, spin_time: float = SPIN_TIME) -> int:
     with graph(spin_time) as g:
         g.until(g.nodes)  # the first one, then the list settles
-        for name in g.settled(g.nodes, quiet=1.0):
+        for name in g.settled(g.nodes, quiet=NODES_QUIET):
             print(name, file=out)
     return 0
 
