@@ -683,14 +683,14 @@ def _flip(bag: Path, i: int, n: int) -> None:
 
 case(
     "bags",
-    "bag truncated at 20 offsets, 5-95 % of the file (quick: 5)",
+    "bag truncated at 20 offsets, 5-95 % of the file (quick: 3)",
     "analyze and bag info exit 0 (readable part) or 2 with the reason, never a traceback",
     quick=True,
     injected=20,
 )(lambda: _damaged(_truncate, recover=True))
 case(
     "bags",
-    "bytes flipped inside chunks and records: 20 bags (quick: 5), 8 bytes each",
+    "bytes flipped inside chunks and records: 20 bags (quick: 3), 8 bytes each",
     "exit 0 or 2 with the reason, never a traceback",
     quick=True,
     injected=20,

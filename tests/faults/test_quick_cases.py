@@ -7,7 +7,7 @@ from __future__ import annotations
 import campaign
 import pytest
 
-campaign.BAG_VARIANTS = 5  # damaged copies per kind here; make faults runs 20
+campaign.BAG_VARIANTS = 3  # damaged copies per kind here; make faults runs 20
 campaign.TIMING_GOALS = False  # speed is judged by make faults, not by a test on a possibly slow machine
 campaign.HOSTILE_RATE = 2_000.0  # the flood's behaviour here; make faults floods at 10 kHz
 

@@ -121,18 +121,19 @@ def test_printed_constant_hub_inertia_does_not_conserve_energy():
     # than the consistent model's 1e-6.
     m = ArmModel(TABLE_I)
     n = m.params.modes
+    M = np.block([[np.array([[m.I_t]]), m.M_rf[None, :]], [m.M_rf[:, None], m.M_ff]])
 
     def printed(_t, x):
         qf, dqr, dqf = x[1 : 1 + n], x[1 + n], x[2 + n :]
-        M = np.block([[np.array([[m.I_t]]), m.M_rf[None, :]], [m.M_rf[:, None], m.M_ff]])
         rhs = np.concatenate(([-2 * dqr * qf @ m.C_rr @ dqf], dqr**2 * m.C_rr @ qf - m.K_ff @ qf))
         return np.concatenate((x[1 + n :], np.linalg.solve(M, rhs)))
 
     x0 = np.array([0.0, 0.02, -0.004, 3.0, 0.3, -0.2])
-    sol = solve_ivp(printed, (0, 10), x0, rtol=1e-10, atol=1e-12, dense_output=True)
+    # 1 s is enough: the drift reaches 1.2e-3 within it (and stays there over 10 s, measured)
+    sol = solve_ivp(printed, (0, 1), x0, rtol=1e-10, atol=1e-12, dense_output=True)
     energies = [
         0.5 * (xi[3:] @ m.mass_matrix(xi[:3]) @ xi[3:]) + 0.5 * xi[1:3] @ m.K_ff @ xi[1:3]
-        for xi in sol.sol(np.linspace(0, 10, 200)).T
+        for xi in sol.sol(np.linspace(0, 1, 200)).T
     ]
     assert max(abs(e - m.energy(x0)) for e in energies) / m.energy(x0) > 1e-4
 
