@@ -222,10 +222,11 @@ def cmd_launch(args: argparse.Namespace) -> int:
     try:
         observers = int(monitor is not None) + int(recorder is not None)
         only = [n for n in (args.only or "").split(",") if n]
+        # before the nodes: its /clock reader is discovered while they start (a 2 s run had ended before)
+        ticker = _launch_progress(status, args.duration, simulated=any(
+            n.name == graph.plant and n.package == "flexlink_sim" for n in graph.nodes))
         with Launch(graph, mode, args.duration, observers=observers, layout=args.layout, only=only,
                     extra=extra, out=status.wrap(sys.stdout)) as launch:
-            ticker = _launch_progress(status, args.duration, simulated=any(
-                n.name == graph.plant and n.package == "flexlink_sim" for n in graph.nodes))
             result = launch.wait(timeout=args.timeout)
         ticker.stop()
         if recorder is not None:

@@ -63,12 +63,14 @@ def in_a_terminal(argv: list[str], env: dict[str, str], timeout: float = 300.0) 
 
 
 def test_on_a_terminal_a_launch_shows_sim_time_rate_and_eta_without_garbling_the_log(ros_env):
-    code, out = in_a_terminal([flexlink_path(), "launch", "sim_robust_adrc", "--duration", "2"], ros_env)
+    # 5 s: a run that ends before the status line's /clock reader is discovered shows only "waiting" (a fast
+    # day's 2 s run did)
+    code, out = in_a_terminal([flexlink_path(), "launch", "sim_robust_adrc", "--duration", "5"], ros_env)
     assert code == 0, out
-    assert re.search(r"launch: sim time \d\.\d/2 s, \d+\.\d\dx real time, ETA \d+ s", out), out[-2000:]
+    assert re.search(r"launch: sim time \d\.\d/5 s, \d+\.\d\dx real time, ETA \d+ s", out), out[-2000:]
     # every log line arrives whole: the status is erased before it, never inside it
     summary = re.search(r"\[plant\]: run summary (\{[^\r\n]*\})\r?\n", out)
-    assert summary and json.loads(summary.group(1))["steps"] == 2000
+    assert summary and json.loads(summary.group(1))["steps"] == 5000
     assert not re.search(r"[^\n]\r\033\[K\r?\n", out), "a line was erased before its end"
 
 
