@@ -91,6 +91,10 @@ class LiveView(ObserverNode):
         self.magnification = magnification
         self._throttle = throttle
         self._lock = threading.Lock()
+        # before any channel exists: a client may subscribe (watch) the moment one is advertised
+        self._subscribe = subscribe
+        self._subscriptions: dict[str, object] = {}
+        self._changed = self.node.create_guard_condition(self._reconcile)
         self._arm = arm
         self._scene = ArmScene.of(arm)
         self._reference: bytes | None = None
@@ -102,7 +106,6 @@ class LiveView(ObserverNode):
         self._roles: dict[str, str | None] = {}
         self._types: dict[str, str] = {}
         self._names: dict[str, str] = {}
-        self._subscriptions: dict[str, object] = {}
         for name, msgtype in topics.items():
             resolved = self.node.resolve_topic_name(name)
             self._channels[resolved] = foxglove.Channel(
@@ -110,8 +113,6 @@ class LiveView(ObserverNode):
             )
             self._roles[resolved] = graph_role(resolved)
             self._types[resolved], self._names[resolved] = msgtype, name
-        self._subscribe = subscribe
-        self._changed = self.node.create_guard_condition(self._reconcile)
         self._plant = self.node.resolve_topic_name(plant)  # the plant's full node name, as events carry it
         if subscribe:
             self.node.create_subscription(ParameterEvent, "/parameter_events", self._on_parameters, VIEW_QOS)
