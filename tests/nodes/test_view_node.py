@@ -17,8 +17,8 @@ def test_the_view_draws_the_arm_the_plant_has(ros, monkeypatch):
     try:
         assert view.arm == TABLE_I  # until the plant answers
         ros.node(PlantNode, Mc=0.5, rc=0.02, duration=0.0)
-        ros.wait_for(lambda: view.arm.Mc == 0.5, what="the plant's arm in the view")
-        assert view.arm == TABLE_I.replace(Mc=0.5, rc=0.02)
+        # (from the plant's answer, or its declarations on /parameter_events, which may come one by one)
+        ros.wait_for(lambda: view.arm == TABLE_I.replace(Mc=0.5, rc=0.02), what="the plant's arm in the view")
     finally:
         view.close()
 
