@@ -108,7 +108,10 @@ def test_arming_needs_a_fresh_command_then_a_positive_voltage_increases_theta(ro
     assert first.voltage_applied == pytest.approx(0.01 / C1_SRV02, abs=0.02)
     n = len(status)
     moved = wait_status(ros, status, lambda m: m.encoder_counts > first.encoder_counts + 20, "theta up", n)
-    assert moved.armed and moved.voltage_applied > 0
+    # theta rose under a positive voltage: every armed status on the way drove positive (a starved CI run's
+    # bridge missed 125 samples on the way and was disarmed, rightly (a late command), before the 20 counts)
+    driven = [m for m in statuses_after(status, n) if m.armed and m.encoder_counts <= moved.encoder_counts]
+    assert driven and all(m.voltage_applied > 0 for m in driven)
 
 
 def test_command_timeout_gives_zero_volts_within_the_timeout_plus_two_samples_and_needs_rearming(ros, bridge):
