@@ -278,7 +278,8 @@ def test_the_live_view_forwards_every_joint_state_and_draws_the_scene_at_30_hz(g
     frames = [decode.FromString(data).entities[0] for _, data in got[SCENE_TOPIC]]
     t = np.array([e.timestamp.seconds * 10**9 + e.timestamp.nanos for e in frames])
     # decimated to 30 frames per second of sample time: one per 1/30 s tick, the first sample at or after it
-    assert np.all(np.diff(t) >= 33_000_000) and np.diff(t).mean() == pytest.approx(1e9 / 30, rel=0.02)
+    # (the median: a sample the best-effort view missed at a tick delays that one frame)
+    assert np.all(np.diff(t) >= 33_000_000) and np.median(np.diff(t)) in (33_000_000, 34_000_000)
     # a frame is the arm at its sample: the beam's tip where flexlink.scene puts it for that joint state
     by_stamp = {stamp_ns(m): m for m in states}
     scene = ArmScene.of(TABLE_I)

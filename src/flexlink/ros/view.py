@@ -37,6 +37,7 @@ from sensor_msgs.msg import JointState
 from flexlink.bag import typestore
 from flexlink.errors import ParameterError
 from flexlink.model.arm import ARM_PARAMS, TABLE_I, ArmParameters
+from flexlink.ros.convert import MessageError, raw_stamp_ns
 from flexlink.ros.introspect import message_type
 from flexlink.ros.observer import ObserverNode
 from flexlink.ros.recorder import graph_role
@@ -171,18 +172,24 @@ class LiveView(ObserverNode):
         channel = self._channels.get(topic)
         if channel is None:
             return
-        channel.log(data, log_time=time.time_ns() if log_time is None else log_time)
+        now = time.time_ns() if log_time is None else log_time
+        channel.log(data, log_time=now)
         self.forwarded += 1
         role = self._roles[topic]
         if role == "reference":
             self._reference = data
         elif role == "joint_states":
-            self._draw(data, log_time)
+            self._draw(data, now)
 
-    def _draw(self, data: bytes, log_time: int | None) -> None:
+    def _draw(self, data: bytes, log_time: int) -> None:
+        try:  # the stamp straight from the CDR: the 1 kHz path decodes only the states it draws
+            ns = raw_stamp_ns(data)
+        except MessageError:
+            return
+        if not self._throttle.due(ns):
+            return
         msg = deserialize_message(data, JointState)
-        ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-        if not self._throttle.due(ns) or len(msg.position) < 1:
+        if len(msg.position) < 1:
             return
         with self._lock:
             scene = self._scene
@@ -190,7 +197,7 @@ class LiveView(ObserverNode):
         q_f += [0.0] * (scene.modes - len(q_f))  # a bridge measures fewer modes than the model draws
         q_d = deserialize_message(self._reference, Reference).position if self._reference else None
         update = scene_update(scene, ns, float(msg.position[0]), q_f, q_d, self.magnification)
-        self._scene_channel.log(update, log_time=time.time_ns() if log_time is None else log_time)
+        self._scene_channel.log(update, log_time=log_time)
         self.frames += 1
 
     def _on_parameters(self, event: ParameterEvent) -> None:
