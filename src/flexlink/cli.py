@@ -212,11 +212,18 @@ def cmd_launch(args: argparse.Namespace) -> int:
         simulated = any(n.name == graph.plant and n.package == "flexlink_sim" for n in graph.nodes)
         topics = {**plant_topics(simulated), **SYSTEM_TOPICS}
         recorder = Recorder(args.record, topics, compress=args.compress, gate=True)
-    extra = {}
+    extra, env, tap = {}, {}, None
     if args.view:  # a process of its own, niced: it yields the CPU to the loop (flexlink view)
+        from flexlink.bag import GRAPH_TOPICS
+        from flexlink.ros.tap import tapped_topics
+        from flexlink.tap import TAP_ENV, create
+
         extra["view"] = [sys.executable, "-m", "flexlink", "view", "--host", args.view_host,
                          "--port", str(args.view_port), "--magnification", repr(args.magnification),
                          "--plant", graph.plant]
+        # the loop topics reach the view through shared memory: a DDS reader would cost the loop each sample
+        tap = create(tapped_topics(GRAPH_TOPICS))
+        env[TAP_ENV] = str(tap)
     status = StatusLine("launch")
     ticker = None
     try:
@@ -226,7 +233,7 @@ def cmd_launch(args: argparse.Namespace) -> int:
         ticker = _launch_progress(status, args.duration, simulated=any(
             n.name == graph.plant and n.package == "flexlink_sim" for n in graph.nodes))
         with Launch(graph, mode, args.duration, observers=observers, layout=args.layout, only=only,
-                    extra=extra, out=status.wrap(sys.stdout)) as launch:
+                    extra=extra, env=env, out=status.wrap(sys.stdout)) as launch:
             result = launch.wait(timeout=args.timeout)
         ticker.stop()
         if recorder is not None:
@@ -261,6 +268,8 @@ def cmd_launch(args: argparse.Namespace) -> int:
         print("flexlink launch: interrupted, nodes stopped", file=sys.stderr)
         return 130
     finally:
+        if tap is not None:
+            tap.unlink(missing_ok=True)
         if recorder is not None:  # a node died or Ctrl-C: the bag is still closed properly
             _close_recording(recorder)
         if monitor is not None:
@@ -350,20 +359,22 @@ def _view_options(parser: argparse.ArgumentParser, flag: bool) -> None:
 
 
 def _start_view(args: argparse.Namespace, subscribe: bool, topics: dict[str, str] | None = None,
-                plant: str = "plant", namespace: str = "") -> Any:
+                plant: str = "plant", namespace: str = "", tap: str | None = None) -> Any:
     from flexlink.bag import GRAPH_TOPICS, SYSTEM_TOPICS
     from flexlink.ros.view import LiveView
 
     view = LiveView(topics if topics is not None else {**GRAPH_TOPICS, **SYSTEM_TOPICS}, host=args.view_host,
                     port=args.view_port, magnification=args.magnification, namespace=namespace, plant=plant,
-                    scene_rate=getattr(args, "scene_rate", 30.0), subscribe=subscribe)
+                    scene_rate=getattr(args, "scene_rate", 30.0), subscribe=subscribe, tap=tap)
     print(f"live view: {view.url} (Foxglove app: Open connection > Foxglove WebSocket > {view.url})",
           file=sys.stderr, flush=True)
     return view
 
 
 def _stop_view(view: Any) -> None:
-    print(f"live view: {view.forwarded} messages forwarded, {view.frames} scene frames", file=sys.stderr)
+    lost = f", {view.tap_lost} tapped samples lost (the view fell behind)" if view.tap_lost else ""
+    print(f"live view: {view.forwarded} messages forwarded, {view.frames} scene frames{lost}",
+          file=sys.stderr)
     view.close()
 
 
@@ -378,9 +389,12 @@ def _yield_cpu(nice: int) -> None:
 
 def cmd_view(args: argparse.Namespace) -> int:
     from flexlink.ros.view import VIEW_NICE
+    from flexlink.tap import TAP_ENV
 
     _yield_cpu(VIEW_NICE)  # forwarding is for eyes: the loop's processes come first when the CPU is short
-    view = _start_view(args, subscribe=True, plant=args.plant, namespace=args.namespace)
+    # started by `launch --view`: the loop topics come from the launch's tap (flexlink.ros.tap)
+    view = _start_view(args, subscribe=True, plant=args.plant, namespace=args.namespace,
+                       tap=os.environ.get(TAP_ENV) or None)
     try:
         end = None if args.duration is None else time.monotonic() + args.duration
         while end is None or time.monotonic() < end:

@@ -4,10 +4,12 @@ plant's parameter service, and refuses bad options before serving anything."""
 from __future__ import annotations
 
 import pytest
+from foxglove_client import Client
 
 from flexlink.errors import ParameterError
 from flexlink.model import TABLE_I
 from flexlink.ros.view import LiveView
+from flexlink.viewer import SCENE_TOPIC
 from flexlink_sim.plant_node import PlantNode
 
 
@@ -19,6 +21,27 @@ def test_the_view_draws_the_arm_the_plant_has(ros, monkeypatch):
         ros.node(PlantNode, Mc=0.5, rc=0.02, duration=0.0)
         # (from the plant's answer, or its declarations on /parameter_events, which may come one by one)
         ros.wait_for(lambda: view.arm == TABLE_I.replace(Mc=0.5, rc=0.02), what="the plant's arm in the view")
+    finally:
+        view.close()
+
+
+def test_a_view_outside_a_launch_subscribes_to_the_scene_inputs_only_while_the_scene_is_watched(ros,
+                                                                                               monkeypatch):
+    monkeypatch.setenv("ROS_DOMAIN_ID", str(ros.domain))
+    view = LiveView({"joint_states": "sensor_msgs/msg/JointState", "torque_command": "std_msgs/msg/Float64"},
+                    port=0)
+
+    def subscribed(topic: str) -> bool:
+        return any(i.node_name == "flexlink_view" for i in ros.helper.get_subscriptions_info_by_topic(topic))
+
+    try:
+        assert not subscribed("/joint_states")
+        with Client(view.url) as client:
+            client.wait_for([SCENE_TOPIC])
+            client.subscribe(SCENE_TOPIC)
+            ros.wait_for(lambda: subscribed("/joint_states"), what="the view subscribed to joint_states")
+            assert not subscribed("/torque_command")  # not a scene input, not watched
+        ros.wait_for(lambda: not subscribed("/joint_states"), what="unsubscribed, the client gone")
     finally:
         view.close()
 

@@ -309,12 +309,15 @@ def wait_for_subscribers(env, topic: str, present: bool, timeout: float = 60.0) 
         time.sleep(0.5)  # polling the graph (discovery has no event); the outcome is asserted
 
 
-def test_the_live_view_subscribes_only_to_what_a_client_watches(graph):
+def test_the_live_view_reads_the_loop_from_the_tap_and_subscribes_to_the_rest_only_while_watched(graph):
     env, url = graph
-    assert "flexlink_view" not in subscribers(env, "/joint_states")  # no client: costs the graph nothing
+    assert "flexlink_view" not in subscribers(env, "/torque_command")  # no client: costs the graph nothing
     with Client(url) as client:
-        client.wait_for([SCENE_TOPIC])
-        client.subscribe(SCENE_TOPIC)
-        assert "flexlink_view" in wait_for_subscribers(env, "/joint_states", present=True)
-        assert "flexlink_view" not in subscribers(env, "/torque_command")  # not watched, not subscribed
-    assert "flexlink_view" not in wait_for_subscribers(env, "/joint_states", present=False)  # client gone
+        client.wait_for([SCENE_TOPIC, "/joint_states", "/torque_command"])
+        client.subscribe(SCENE_TOPIC, "/joint_states", "/torque_command")
+        assert "flexlink_view" in wait_for_subscribers(env, "/torque_command", present=True)
+        client.receive(lambda g: len(g["/joint_states"]) >= 100 and len(g[SCENE_TOPIC]) >= 2)
+        # the launch's loop topics come through its tap (flexlink.ros.tap): no reader in another process
+        for topic in ("/joint_states", "/reference"):
+            assert "flexlink_view" not in subscribers(env, topic), topic
+    assert "flexlink_view" not in wait_for_subscribers(env, "/torque_command", present=False)  # client gone

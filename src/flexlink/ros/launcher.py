@@ -223,7 +223,7 @@ class _Process:
     ``name``) and keeping the last lines."""
 
     def __init__(self, name: str, members: tuple[str, ...], argv: list[str], out: TextIO,
-                 lock: threading.Lock) -> None:
+                 lock: threading.Lock, env: Mapping[str, str]) -> None:
         self.name = name
         self.members = members
         self.tail: collections.deque[str] = collections.deque(maxlen=LOG_TAIL)
@@ -231,7 +231,7 @@ class _Process:
         # FLEXLINK_PARENT_PID: the node ends with the launcher however it dies (flexlink.proc)
         self.popen = subprocess.Popen(
             argv,
-            env=child_env(),
+            env=child_env({**os.environ, **env}),
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,
             text=True,
@@ -282,9 +282,10 @@ class Launch:
         layout: str = "graph",
         only: Sequence[str] = (),
         extra: Mapping[str, list[str]] | None = None,
+        env: Mapping[str, str] | None = None,
     ) -> None:
         """``extra``: processes started (first) and stopped with the graph's, name -> argv, such as the live
-        view; supervised alike (one that dies ends the run, named)."""
+        view; supervised alike (one that dies ends the run, named). ``env``: set for every process."""
         if layout not in LAYOUTS:
             raise ParameterError(f"layout: {layout!r} is not one of {', '.join(LAYOUTS)}")
         names = [n.name for n in graph.nodes]
@@ -300,6 +301,7 @@ class Launch:
         self.extra_ros_args = list(extra_ros_args)
         self.out = out
         self.extra = dict(extra or {})
+        self.env = dict(env or {})
         self.processes: dict[str, _Process] = {}
         self._lock = threading.Lock()
         self._tmp = tempfile.TemporaryDirectory(prefix="flexlink-launch-")
@@ -345,10 +347,10 @@ class Launch:
                 argvs[name] = [sys.executable, "-m", "flexlink.ros.container", *options, *members,
                                "--ros-args", *ros_args]
         for name, argv in self.extra.items():
-            self.processes[name] = _Process(name, (), argv, self.out, self._lock)
+            self.processes[name] = _Process(name, (), argv, self.out, self._lock, self.env)
         for name, specs in groups.items():
             self.processes[name] = _Process(name, tuple(n.name for n in specs), argvs[name], self.out,
-                                            self._lock)
+                                            self._lock, self.env)
 
     def wait(self, timeout: float | None = None, poll: float = 0.05) -> LaunchResult:
         """Until the plant exits 0 (success), any node dies (failure) or ``timeout`` s pass (failure). Without

@@ -30,6 +30,7 @@ from flexlink.errors import FlexlinkError, ParameterError
 from flexlink.proc import die_with_parent, install_signal_handlers, parent_died, stop_requested
 from flexlink.ros.executor import CallbackError, LeanExecutor
 from flexlink.rt import NORMAL, RealtimeSettings, apply_realtime, problems_message
+from flexlink.tap import TAP_ENV
 
 # How long a finishing node waits for its reliable subscribers to acknowledge what it published. Samples a
 # slow subscriber (a recorder on a loaded machine) has not yet received, or lost from a full transport
@@ -51,6 +52,15 @@ def flush_publishers(node: Node, timeout: float = FLUSH_TIMEOUT) -> bool:
         left = max(0.0, end - time.monotonic())
         acked = publisher.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))) and acked
     return acked
+
+
+def _attach_tap(nodes: Sequence[Node]) -> None:
+    """The launch's sample tap (``FLEXLINK_TAP``, flexlink.ros.tap) on ``nodes``' loop-topic publishers, if
+    it has one (its file stays mapped while the publishers that write it live)."""
+    if os.environ.get(TAP_ENV):
+        from flexlink.ros.tap import attach  # (a process outside a launch's view never loads it)
+
+        attach(nodes)
 
 
 def _refusal(err: Exception) -> str:
@@ -92,6 +102,7 @@ def run_nodes(node_factories: Sequence[Callable[[], Node]], args: Sequence[str] 
         for factory in node_factories:
             nodes.append(factory())
             executor.add_node(nodes[-1])
+        _attach_tap(nodes)  # a launch's live view reads the loop topics there, not over DDS
         # start-up objects (numba, numpy, message types) to the permanent generation: the collector then
         # scans only what the loop allocates, and a full collection costs microseconds, not milliseconds
         gc.collect()

@@ -21,9 +21,10 @@ a callback and a ``log`` per forwarded message; the sockets run on foxglove-sdk'
 
 from __future__ import annotations
 
+import bisect
 import threading
 import time
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import foxglove
@@ -41,7 +42,9 @@ from flexlink.ros.convert import MessageError, raw_stamp_ns
 from flexlink.ros.introspect import message_type
 from flexlink.ros.observer import ObserverNode
 from flexlink.ros.recorder import graph_role
+from flexlink.ros.tap import TapReader
 from flexlink.scene import ArmScene
+from flexlink.tap import Record
 from flexlink.viewer import SCENE_RATE, SCENE_TOPIC, Throttle, scene_update
 from flexlink_msgs.msg import Reference
 
@@ -50,6 +53,7 @@ VIEW_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT)
 SCENE_INPUTS = ("joint_states", "reference")  # the graph roles the scene is drawn from
 ASK_PERIOD = 1.0  # s between asks for the plant's arm parameters until it answers
 VIEW_NICE = 10  # `flexlink view` runs at this nice: behind the loop's processes when the CPU is short
+TAP_POLL = 0.02  # s between reads of a launch's tap: 20 samples a read, scene frames 30 ms late at most
 DEFAULT_PORT = 8765  # the Foxglove app's default connection (ws://localhost:8765)
 ARM_NAMES = frozenset(s.name for s in ARM_PARAMS)
 
@@ -63,7 +67,8 @@ def ros2msg_schema(msgtype: str) -> foxglove.Schema:
 class LiveView(ObserverNode):
     """Serves ``topics`` ({name: type}, relative names resolve in ``namespace``) and the scene until
     :meth:`close`. With ``subscribe`` False nothing is subscribed: a caller (the bag player) hands
-    messages to :meth:`feed` itself."""
+    messages to :meth:`feed` itself. With ``tap`` (a launch's tap file, flexlink.ros.tap) the loop topics it
+    carries are read from there, polled every :data:`TAP_POLL` s, and never subscribed."""
 
     def __init__(
         self,
@@ -76,6 +81,7 @@ class LiveView(ObserverNode):
         plant: str = "plant",
         arm: ArmParameters = TABLE_I,
         subscribe: bool = True,
+        tap: str | None = None,
     ) -> None:
         if not magnification > 0.0:
             raise ParameterError(f"--magnification must be > 0, got {magnification!r}")
@@ -115,6 +121,14 @@ class LiveView(ObserverNode):
             self._roles[resolved] = graph_role(resolved)
             self._types[resolved], self._names[resolved] = msgtype, name
         self._plant = self.node.resolve_topic_name(plant)  # the plant's full node name, as events carry it
+        self._tap = TapReader(tap) if tap else None
+        self._tapped: set[str] = set()
+        self._ref_stamps: list[int] = []  # the tapped references of the last poll (and the one before)
+        self._ref_records: list[Record] = []
+        self._ref_topic = ""
+        if self._tap is not None:
+            self._tapped = self._tap.topics & set(self._channels)
+            self.node.create_timer(TAP_POLL, self._poll_tap)
         if subscribe:
             self.node.create_subscription(ParameterEvent, "/parameter_events", self._on_parameters, VIEW_QOS)
             self._ask = self.node.create_client(GetParameters, f"{self._plant}/get_parameters")
@@ -151,7 +165,7 @@ class LiveView(ObserverNode):
             watched = {t for t, c in self._watched.items() if c}
         if SCENE_TOPIC in watched:
             watched |= {t for t, role in self._roles.items() if role in SCENE_INPUTS}
-        return watched & set(self._channels)
+        return watched & set(self._channels) - self._tapped
 
     def _reconcile(self) -> None:
         wanted = self.wanted()
@@ -188,17 +202,57 @@ class LiveView(ObserverNode):
             return
         if not self._throttle.due(ns):
             return
-        msg = deserialize_message(data, JointState)
-        if len(msg.position) < 1:
+        q_d = deserialize_message(self._reference, Reference).position if self._reference else None
+        self._render(ns, deserialize_message(data, JointState).position, q_d, log_time)
+
+    def _render(self, ns: int, position: Sequence[float], q_d: float | None, log_time: int) -> None:
+        """One scene frame: the arm at joint positions ``position`` (q_r, q_f...) stamped ``ns``."""
+        if len(position) < 1:
             return
         with self._lock:
             scene = self._scene
-        q_f = list(msg.position[1 : 1 + scene.modes])
+        q_f = list(position[1 : 1 + scene.modes])
         q_f += [0.0] * (scene.modes - len(q_f))  # a bridge measures fewer modes than the model draws
-        q_d = deserialize_message(self._reference, Reference).position if self._reference else None
-        update = scene_update(scene, ns, float(msg.position[0]), q_f, q_d, self.magnification)
+        update = scene_update(scene, ns, float(position[0]), q_f, q_d, self.magnification)
         self._scene_channel.log(update, log_time=log_time)
         self.frames += 1
+
+    def _poll_tap(self) -> None:
+        """Forward the tapped samples since the last poll to the clients watching their topics (serialized
+        only then) and draw the scene frames due among them, each with the reference of its stamp."""
+        assert self._tap is not None
+        tapped = self._tap.topics & set(self._channels)
+        if tapped != self._tapped:  # a writer found its messages too wide to tap: subscribe to them
+            self._tapped = tapped
+            self._reconcile()
+        with self._lock:
+            watched = {t for t, c in self._watched.items() if c}
+        states = []
+        for topic in sorted(tapped, key=lambda t: self._roles[t] != "reference"):  # references first
+            records = self._tap.poll(topic)
+            if topic in watched:
+                for r in records:
+                    self._channels[topic].log(self._tap.cdr(topic, r), log_time=r.wall_ns)
+                self.forwarded += len(records)
+            if self._roles[topic] == "reference" and records:
+                self._ref_records = [*self._ref_records[-1:], *records]
+                self._ref_stamps = [r.stamp_ns for r in self._ref_records]
+                self._ref_topic = topic
+            elif self._roles[topic] == "joint_states":
+                states = [(topic, r) for r in records]
+        if SCENE_TOPIC not in watched:
+            return
+        for topic, r in states:
+            if self._throttle.due(r.stamp_ns):
+                k = bisect.bisect_right(self._ref_stamps, r.stamp_ns) - 1  # the reference of that sample
+                q_d = (self._tap.message(self._ref_topic, self._ref_records[max(k, 0)]).position
+                       if self._ref_records else None)
+                self._render(r.stamp_ns, self._tap.message(topic, r).position, q_d, r.wall_ns)
+
+    @property
+    def tap_lost(self) -> int:
+        """Tapped samples the view fell too far behind to read (0 without a tap)."""
+        return 0 if self._tap is None else sum(self._tap.lost(t) for t in self._tapped)
 
     def _on_parameters(self, event: ParameterEvent) -> None:
         if event.node != self._plant:
@@ -233,6 +287,8 @@ class LiveView(ObserverNode):
         self._closed = True
         self.server.stop()
         self.stop()
+        if self._tap is not None:
+            self._tap.close()
 
 
 class _Listener(foxglove.ServerListener):

@@ -1,0 +1,208 @@
+"""The sample tap: a launch's loop samples handed to its live view through shared memory, off the loop's path.
+
+A reader in another process on a loop topic costs the publishing process a DDS delivery per sample (50-60 us
+on the 2-core machine this was measured on, README "Benchmarks"), inside the 1 kHz loop; the live view took
+0.26 of the deadlines that way (issue 12). The tap costs the loop a record written into a memory-mapped file
+(a few microseconds) and wakes nobody: the view polls it at its own pace, in its own process.
+
+One file holds a ring per tapped topic. A stream carries, once, a *template* (the first message, serialized:
+what does not change from sample to sample, such as joint names) and then one fixed-width record per
+sample: its stamp, the writer's wall-clock time and the message's numeric values. Each stream has one
+writer (the process whose node publishes the topic). A record is written between two copies of its index
+and read back only if both match, so a record the writer is overwriting (a reader more than ``capacity``
+samples behind) is counted lost, never returned torn. Readers start at the newest record.
+
+The file is ``create``d by the launcher, which removes it when the run ends; writers and readers ``open``
+it. ROS-free: flexlink.ros.tap puts messages in and takes them out.
+"""
+
+from __future__ import annotations
+
+import mmap
+import os
+import struct
+import tempfile
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+from flexlink.errors import FlexlinkError
+
+TAP_ENV = "FLEXLINK_TAP"  # names the tap file to the processes of a launch
+MAGIC = b"FLXTAP1\0"
+CAPACITY = 2048  # records per stream: 2 s at 1 kHz, ample for a reader polling at 50 Hz
+MAX_VALUES = 64  # numeric values per record (a JointState of 3 joints has 9)
+TEMPLATE_MAX = 4096  # bytes of a stream's template
+NAME_MAX = 128  # bytes of a topic's or type's name
+
+_FILE = struct.Struct("<8sIIII")  # magic, streams, capacity, max values, template max
+_NAMES = struct.Struct(f"<{NAME_MAX}s{NAME_MAX}s")  # topic, type (NUL-padded UTF-8)
+_STREAM = struct.Struct("<QiI")  # head (records written), status / width, template length
+_INDEX = struct.Struct("<q")
+_RECORD_HEAD = 3 * 8  # index, stamp, wall time
+_SLOT = _RECORD_HEAD + 8 * MAX_VALUES + 8  # ... values, index again
+_BLOCK = _STREAM.size + TEMPLATE_MAX + CAPACITY * _SLOT  # one stream: header, template, ring
+_PAGE = 4096
+
+NOT_TAPPABLE = -1  # status: the writer's messages do not fit a record; the reader subscribes instead
+
+
+class TapError(FlexlinkError):
+    """A tap file that cannot be made, opened or written as asked."""
+
+
+@dataclass(frozen=True)
+class Record:
+    stamp_ns: int  # the message's header stamp
+    wall_ns: int  # when the writer published it (time.time_ns)
+    values: tuple[float, ...]
+
+
+def _first_block(streams: int) -> int:
+    """Offset of the first stream's block: past the file header, page aligned."""
+    return -(-(_FILE.size + streams * _NAMES.size) // _PAGE) * _PAGE
+
+
+def create(streams: Mapping[str, str], directory: str | None = None) -> Path:
+    """A new tap file for ``streams`` ({topic: type}) in ``directory`` (default /dev/shm where there is
+    one: memory, not disk); the caller removes it."""
+    if directory is None:
+        directory = "/dev/shm" if os.access("/dev/shm", os.W_OK) else tempfile.gettempdir()
+    first = _first_block(len(streams))
+    fd, name = tempfile.mkstemp(prefix="flexlink-tap-", dir=directory)
+    try:
+        entries = []
+        for topic, msgtype in streams.items():
+            t, m = topic.encode(), msgtype.encode()
+            if len(t) > NAME_MAX or len(m) > NAME_MAX:
+                raise TapError(f"tap stream {topic!r} ({msgtype}): names over {NAME_MAX} bytes")
+            entries.append(_NAMES.pack(t, m))
+        os.ftruncate(fd, first + len(streams) * _BLOCK)  # zeros: no record, no template yet
+        head = _FILE.pack(MAGIC, len(streams), CAPACITY, MAX_VALUES, TEMPLATE_MAX)
+        os.pwrite(fd, head + b"".join(entries), 0)
+    except BaseException:
+        os.close(fd)
+        os.unlink(name)
+        raise
+    os.close(fd)
+    return Path(name)
+
+
+class Stream:
+    """One topic's ring in a tap file: written by one process, read by any number."""
+
+    def __init__(self, buf: mmap.mmap, offset: int, topic: str, msgtype: str) -> None:
+        self.topic, self.msgtype = topic, msgtype
+        self._buf, self._offset = buf, offset
+        self._ring = offset + _STREAM.size + TEMPLATE_MAX
+        self._head = self._read_head()  # the writer's next index; a reader's next index
+        self._record: struct.Struct | None = None
+        self.lost = 0  # records a reader found overwritten before it read them
+
+    def _read_head(self) -> int:
+        return _STREAM.unpack_from(self._buf, self._offset)[0]
+
+    def _status(self) -> tuple[int, int]:
+        _, status, length = _STREAM.unpack_from(self._buf, self._offset)
+        return status, length
+
+    # writer
+
+    def begin(self, template: bytes, width: int) -> bool:
+        """Give the stream its template and record width (once, before the first :meth:`write`); False, and
+        the stream marked not tappable, if they do not fit."""
+        if width > MAX_VALUES or len(template) > TEMPLATE_MAX:
+            _STREAM.pack_into(self._buf, self._offset, self._head, NOT_TAPPABLE, 0)
+            return False
+        start = self._offset + _STREAM.size
+        self._buf[start : start + len(template)] = template
+        _STREAM.pack_into(self._buf, self._offset, self._head, width, len(template))  # template first
+        self._record = struct.Struct(f"<qqq{width}dq")
+        return True
+
+    def write(self, stamp_ns: int, values: Sequence[float]) -> None:
+        """Append one sample (``values`` of the width given to :meth:`begin`)."""
+        if self._record is None:
+            raise TapError(f"tap stream {self.topic}: write before begin")
+        i = self._head
+        self._record.pack_into(self._buf, self._ring + (i % CAPACITY) * _SLOT, i, stamp_ns, time.time_ns(),
+                               *values, i)
+        self._head = i + 1
+        _INDEX.pack_into(self._buf, self._offset, i + 1)  # published after the record is whole
+
+    # reader
+
+    def template(self) -> bytes | None:
+        """The writer's template; None before it has one (or if the stream is :meth:`refused`)."""
+        status, length = self._status()
+        if status <= 0:
+            return None
+        if self._record is None:
+            self._record = struct.Struct(f"<qqq{status}dq")
+        start = self._offset + _STREAM.size
+        return bytes(self._buf[start : start + length])
+
+    def refused(self) -> bool:
+        """True if the writer found its messages too wide to tap."""
+        return self._status()[0] == NOT_TAPPABLE
+
+    def read(self) -> list[Record]:
+        """The records written since the last read (at most the last ``capacity``; older ones count as
+        :attr:`lost`); empty until the stream has a template."""
+        head = self._read_head()
+        if head == self._head or (self._record is None and self.template() is None):
+            return []
+        assert self._record is not None
+        start = max(self._head, head - CAPACITY)
+        self.lost += start - self._head
+        out = []
+        for i in range(start, head):
+            at = self._ring + (i % CAPACITY) * _SLOT
+            first, stamp, wall, *values, last = self._record.unpack_from(self._buf, at)
+            if first == last == i:
+                out.append(Record(stamp, wall, tuple(values)))
+            else:  # overwritten while we read it: the writer lapped us
+                self.lost += 1
+        self._head = head
+        return out
+
+
+class Tap:
+    """An open tap file: its :attr:`streams` by topic. Close it when done."""
+
+    def __init__(self, path: str | os.PathLike[str]) -> None:
+        try:
+            fd = os.open(path, os.O_RDWR)
+        except OSError as exc:
+            raise TapError(f"tap {path}: cannot open: {exc.strerror}") from None
+        try:
+            size = os.fstat(fd).st_size
+            if size < _FILE.size:
+                raise TapError(f"tap {path}: not a tap file ({size} bytes)")
+            self._buf = mmap.mmap(fd, size)
+        finally:
+            os.close(fd)
+        magic, count, capacity, max_values, template_max = _FILE.unpack_from(self._buf, 0)
+        if (magic, capacity, max_values, template_max) != (MAGIC, CAPACITY, MAX_VALUES, TEMPLATE_MAX):
+            self._buf.close()
+            raise TapError(f"tap {path}: not a tap file of this flexlink (magic {magic!r})")
+        first = _first_block(count)
+        if size < first + count * _BLOCK:
+            self._buf.close()
+            raise TapError(f"tap {path}: truncated ({size} bytes for {count} streams)")
+        self.streams: dict[str, Stream] = {}
+        for k in range(count):
+            names = _NAMES.unpack_from(self._buf, _FILE.size + k * _NAMES.size)
+            topic, msgtype = (s.rstrip(b"\0").decode() for s in names)
+            self.streams[topic] = Stream(self._buf, first + k * _BLOCK, topic, msgtype)
+
+    def close(self) -> None:
+        self.streams = {}
+        self._buf.close()
+
+    def __enter__(self) -> Tap:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

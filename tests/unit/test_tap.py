@@ -1,0 +1,103 @@
+"""The sample tap's file (flexlink.tap): records written by one process come back whole, in order, to
+readers of another mapping; a reader lapped by the writer counts what it lost and never returns a torn
+record; bad files are refused with the reason."""
+
+from __future__ import annotations
+
+import struct
+
+import pytest
+
+from flexlink.tap import CAPACITY, MAX_VALUES, Tap, TapError, create
+
+SLOT = 24 + 8 * MAX_VALUES + 8  # a record's slot: index, stamp, wall time, values, index
+STREAMS = {"/joint_states": "sensor_msgs/msg/JointState", "/reference": "flexlink_msgs/msg/Reference"}
+
+
+@pytest.fixture
+def path(tmp_path):
+    return create(STREAMS, directory=str(tmp_path))
+
+
+def test_records_come_back_in_order_with_their_stamps_and_values(path):
+    with Tap(path) as writer, Tap(path) as reader:  # two mappings of one file, as two processes have
+        js = writer.streams["/joint_states"]
+        assert reader.streams["/joint_states"].read() == []  # no template yet: nothing
+        assert js.begin(b"template", 3)
+        for k in range(10):
+            js.write(1_000_000 * k, (k, -k, 0.5 * k))
+        got = reader.streams["/joint_states"].read()
+        assert [(r.stamp_ns, r.values) for r in got] == [(1_000_000 * k, (k, -k, 0.5 * k)) for k in range(10)]
+        walls = [r.wall_ns for r in got]
+        assert walls == sorted(walls)  # the writer's clock, in order
+        assert reader.streams["/joint_states"].template() == b"template"
+        assert reader.streams["/joint_states"].read() == []  # read once
+        assert reader.streams["/reference"].read() == []  # the other stream untouched
+        js.write(10_000_000, (1.0, 2.0, 3.0))
+        (last,) = reader.streams["/joint_states"].read()
+        assert (last.stamp_ns, last.values) == (10_000_000, (1.0, 2.0, 3.0))
+        assert last.wall_ns >= got[-1].wall_ns
+
+
+def test_a_reader_starts_at_the_newest_record(path):
+    with Tap(path) as writer:
+        ref = writer.streams["/reference"]
+        ref.begin(b"t", 1)
+        ref.write(1, (1.0,))
+        with Tap(path) as late:
+            assert late.streams["/reference"].read() == []
+            ref.write(2, (2.0,))
+            assert [r.stamp_ns for r in late.streams["/reference"].read()] == [2]
+
+
+def test_a_lapped_reader_counts_the_lost_records_and_gets_the_rest_whole(path):
+    with Tap(path) as writer, Tap(path) as reader:
+        js, rd = writer.streams["/joint_states"], reader.streams["/joint_states"]
+        js.begin(b"t", 2)
+        total = CAPACITY + 100
+        for k in range(total):
+            js.write(k, (float(k), float(-k)))
+        got = rd.read()
+        assert rd.lost == 100 and [r.stamp_ns for r in got] == list(range(100, total))
+        assert all(r.values == (r.stamp_ns, -r.stamp_ns) for r in got)
+
+
+def test_a_record_being_overwritten_is_counted_lost_not_returned(path):
+    with Tap(path) as writer, Tap(path) as reader:
+        js, rd = writer.streams["/joint_states"], reader.streams["/joint_states"]
+        js.begin(b"t", 1)
+        for k in range(5):
+            js.write(k, (float(k),))
+        # the writer lapping the reader, caught halfway through record 2's slot: its leading index is the
+        # new one, its trailing one still the old
+        slot = js._ring + 2 * SLOT
+        struct.pack_into("<q", js._buf, slot, 2 + CAPACITY)
+        got = rd.read()
+        assert [r.stamp_ns for r in got] == [0, 1, 3, 4] and rd.lost == 1
+
+
+def test_a_message_too_wide_for_a_record_marks_the_stream_not_tappable(path):
+    with Tap(path) as writer, Tap(path) as reader:
+        assert not writer.streams["/joint_states"].begin(b"t", MAX_VALUES + 1)
+        refused = reader.streams["/joint_states"]
+        assert refused.refused() and refused.template() is None
+        assert not reader.streams["/reference"].refused()
+        with pytest.raises(TapError, match="write before begin"):
+            writer.streams["/joint_states"].write(0, ())
+
+
+def test_bad_tap_files_are_refused_saying_why(tmp_path, path):
+    with pytest.raises(TapError, match="cannot open"):
+        Tap(tmp_path / "missing")
+    (tmp_path / "short").write_bytes(b"FLX")
+    with pytest.raises(TapError, match=r"not a tap file \(3 bytes\)"):
+        Tap(tmp_path / "short")
+    (tmp_path / "other").write_bytes(b"\0" * 4096)
+    with pytest.raises(TapError, match="not a tap file of this flexlink"):
+        Tap(tmp_path / "other")
+    data = path.read_bytes()
+    (tmp_path / "cut").write_bytes(data[: len(data) // 2])
+    with pytest.raises(TapError, match="truncated"):
+        Tap(tmp_path / "cut")
+    with pytest.raises(TapError, match="names over"):
+        create({"/" + "x" * 200: "std_msgs/msg/Float64"}, directory=str(tmp_path))
