@@ -171,9 +171,10 @@ def bench_realtime() -> None:
 WATCHED = ("/scene", "/joint_states", "/reference")  # a 3D panel and a plot of q_r against q_d
 
 
-def _watched_run(seconds: float) -> tuple[dict, dict[str, int], dict[str, float]]:
-    """A realtime run with `--view` and a Foxglove client subscribed to WATCHED for the whole run: the
-    plant's summary, the messages the client received per topic, the processes' CPU [ms/s]."""
+def _watched_run(seconds: float, idle_client: bool) -> tuple[dict, dict[str, int], dict[str, float]]:
+    """A realtime run with `--view` and a Foxglove client subscribed to WATCHED for the whole run (its
+    thread SCHED_IDLE with ``idle_client``): the plant's summary, the messages the client received per
+    topic, the processes' CPU [ms/s] with the client's (this process's) as "client"."""
     import re
     import threading
 
@@ -192,6 +193,8 @@ def _watched_run(seconds: float) -> tuple[dict, dict[str, int], dict[str, float]
     done = threading.Event()
 
     def watch() -> None:
+        if idle_client:
+            os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))  # this thread only (Linux)
         with Client(url) as client:
             client.wait_for(["/joint_states", "/scene"])
             client.subscribe(*WATCHED)
@@ -200,31 +203,89 @@ def _watched_run(seconds: float) -> tuple[dict, dict[str, int], dict[str, float]
 
     watcher = threading.Thread(target=watch, daemon=True)
     watcher.start()
+    t0, c0 = time.monotonic(), time.process_time()
     run.wait("loop closed: time starts")
+    cpu = {**run.cpu_ms_per_s, "client": (time.process_time() - c0) * 1e3 / (time.monotonic() - t0)}
     done.set()
     watcher.join(timeout=30)
-    return run.summary("plant"), received, run.cpu_ms_per_s
+    return run.summary("plant"), received, cpu
 
 
 def bench_view(seconds: float = 30.0, pairs: int = 2) -> None:
-    """What the live view costs the loop: realtime runs with `--view` and a client watching WATCHED,
-    alternated with runs without, same graph and duration; the deadline hit rates side by side, how many
-    of the plant's samples reached the client, and the view process's CPU."""
-    watched, quiet, reached, cpu = [], [], [], []
+    """What the live view costs the loop: realtime runs without it, with `--view` and a client watching
+    WATCHED, and the same with the client's thread SCHED_IDLE (the view's own cost, the client's CPU
+    yielded to the loop as an app on another machine would), alternated, same graph and duration; the
+    deadline hit rates side by side, how many of the plant's samples reached the client, the view's and
+    the client's CPU."""
+    rates: dict[str, list[float]] = {"without": [], "watched": [], "idle client": []}
+    reached, cpu = [], []
     for _ in range(pairs):
-        summary, received, used = _watched_run(seconds)
-        cpu.append(used.get("view", float("nan")))
-        watched.append(1.0 - summary["deadline_misses"] / summary["steps"])
-        reached.append(received.get("/joint_states", 0) / max(summary["samples"], 1))
         run = Run("sim_robust_adrc", "--mode", "realtime", "--duration", str(seconds))
         run.wait("loop closed: time starts")
         q = run.summary("plant")
-        quiet.append(1.0 - q["deadline_misses"] / q["steps"])
-    emit("view_deadline_hit_rate", sum(watched) / pairs, "fraction", baseline=sum(quiet) / pairs,
-         difference=sum(watched) / pairs - sum(quiet) / pairs, goal="within 0.001 of the baseline",
-         runs=f"{pairs} x {seconds:g} s each, alternated", watched=str(watched), without=str(quiet))
+        rates["without"].append(1.0 - q["deadline_misses"] / q["steps"])
+        for label in ("watched", "idle client"):
+            summary, received, used = _watched_run(seconds, idle_client=label == "idle client")
+            cpu.append({("view" if k.isdigit() else k): round(v) for k, v in used.items()})  # view: by pid
+            rates[label].append(1.0 - summary["deadline_misses"] / summary["steps"])
+            reached.append(received.get("/joint_states", 0) / max(summary["samples"], 1))
+    mean = {k: sum(v) / len(v) for k, v in rates.items()}
+    for label in ("watched", "idle client"):
+        emit(f"view_deadline_hit_rate{'_idle_client' if label == 'idle client' else ''}", mean[label],
+             "fraction", baseline=mean["without"], difference=mean[label] - mean["without"],
+             goal="within 0.001 of the baseline", runs=f"{pairs} x {seconds:g} s each, alternated",
+             each=str(rates[label]), without=str(rates["without"]))
     emit("view_joint_states_reached", min(reached), "fraction of the plant's samples", goal=">= 0.999",
-         each=str(reached), watched=", ".join(WATCHED), view_cpu_ms_per_s=str(cpu))
+         each=str(reached), watched=", ".join(WATCHED), cpu_ms_per_s=str(cpu))
+
+
+def bench_topic_hz(seconds: float = 40.0, window_s: float = 20.0) -> None:
+    """`flexlink topic hz /joint_states` (its code, flexlink.ros.introspect.topic_rate, in a thread here)
+    over ``window_s`` in the middle of a recorded realtime run, against the plant's own count of the same
+    window: the recorded joint_states stamped from the first to the last message hz received (the bag holds
+    every sample the plant says it published, checked), and the rate those stamps give."""
+    import io
+    import tempfile
+    import threading
+
+    from flexlink.bag import open_reader
+    from flexlink.ros.convert import raw_stamp_ns
+    from flexlink.ros.introspect import topic_rate
+
+    with tempfile.TemporaryDirectory() as tmp:
+        bag = Path(tmp) / "hz"
+        run = Run("sim_robust_adrc", "--mode", "realtime", "--duration", str(seconds), "--record", str(bag))
+        got: dict = {}
+
+        def hz() -> None:
+            time.sleep((seconds - window_s) / 2)  # a window in the run's middle, away from start and end
+            topic_rate(io.StringIO(), "/joint_states", window=10**6, duration=window_s, spin_time=30,
+                       report=got.update)
+
+        thread = threading.Thread(target=hz, daemon=True)
+        for line in run.popen.stdout:  # the window is timed from the loop's start
+            run.lines.append(line)
+            if "loop closed: time starts" in line:
+                thread.start()
+                break
+        run.wait("run summary")
+        thread.join(timeout=120)
+        summary = run.summary("plant")
+        counts, published = _bag_counts(bag)
+        first, last = got["stamps_ns"]
+        reader = open_reader(bag)
+        try:
+            conns = [c for c in reader.connections if c.topic == "/joint_states"]
+            stamps = [raw_stamp_ns(data) for _, _, data in reader.messages(connections=conns)]
+        finally:
+            reader.close()
+    in_window = [t for t in stamps if first <= t <= last]
+    plant_rate = (len(in_window) - 1) / ((last - first) * 1e-9)
+    emit("topic_hz_vs_plant", got["rate"], "Hz", baseline=plant_rate, ratio=got["rate"] / plant_rate,
+         goal="within 1 % of the plant's count", hz_count=got["count"], plant_count=len(in_window),
+         count_ratio=got["count"] / len(in_window), window_s=window_s,
+         bag_complete=published == counts.get("/joint_states"), plant_samples=summary["samples"],
+         deadline_hit_rate=1.0 - summary["deadline_misses"] / summary["steps"])
 
 
 def bench_virtual_rig() -> None:
@@ -380,6 +441,7 @@ BENCHMARKS = {
     "lockstep": bench_lockstep,
     "realtime": bench_realtime,
     "view": bench_view,
+    "topic_hz": bench_topic_hz,
     "virtual_rig": bench_virtual_rig,
     "long_runs": bench_long_runs,
     "analysis": bench_analysis_10min,

@@ -37,6 +37,7 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 from flexlink.errors import InputError
+from flexlink.ros.convert import MessageError, raw_stamp_ns
 from flexlink.ros.executor import LeanExecutor
 
 SPIN_TIME = 5.0  # s: how long discovery may take before a name is declared unknown (2 s missed a busy graph)
@@ -356,13 +357,19 @@ def topic_rate(
     spin_time: float = SPIN_TIME,
     report: Callable[[dict], None] | None = None,
 ) -> dict[str, float] | None:
-    """`topic hz` / `topic bw`: statistics once a second until ``duration`` (None: until interrupted)."""
+    """`topic hz` / `topic bw`: statistics once a second until ``duration`` (None: until interrupted).
+    ``report`` gets the last statistics with the message count and the header stamps of the first and
+    last message (None for a type without a header)."""
     with graph(spin_time) as g:
         cls = g.topic_type(topic, msgtype)
         stats = Interval(window)
-        g.node.create_subscription(
-            cls, topic, lambda data: stats.add(time.monotonic(), len(data)), qos(reliability, 1000), raw=True
-        )
+        ends: list[bytes] = []  # the first and the last message received
+
+        def received(data: bytes) -> None:
+            stats.add(time.monotonic(), len(data))
+            ends[min(len(ends), 1):] = [data]
+
+        g.node.create_subscription(cls, topic, received, qos(reliability, 1000), raw=True)
         calc = stats.rate if what == "hz" else stats.bandwidth
         text = rate_text if what == "hz" else bandwidth_text
         start = time.monotonic()
@@ -385,9 +392,16 @@ def topic_rate(
                 file=out,
                 flush=True,
             )
-        if report is not None and last is not None:
-            report({**last, "count": stats.count})
+        if report is not None and last is not None:  # with the stamps of the first and last, if stamped
+            report({**last, "count": stats.count, "stamps_ns": _stamps(ends)})
         return last
+
+
+def _stamps(messages: Sequence[bytes]) -> list[int] | None:
+    try:
+        return [raw_stamp_ns(m) for m in messages]
+    except MessageError:
+        return None
 
 
 def topic_pub(

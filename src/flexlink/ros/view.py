@@ -17,6 +17,11 @@ to a ROS topic only while a Foxglove client subscribes to its channel (joint_sta
 one watches the scene), as Foxglove's ROS bridge does: with no client it costs the graph nothing, with one
 a callback and a ``log`` per forwarded message; the sockets run on foxglove-sdk's own threads. Client
 (un)subscriptions arrive on those threads and are applied in the spin thread (a guard condition).
+
+Started by `flexlink launch --view`, the view reads the loop topics (joint_states, reference) from the
+launch's sample tap (flexlink.tap) instead, polled every :data:`TAP_POLL` s: a DDS reader in another
+process costs the loop's process a delivery per sample (issue 12 measured the view taking 0.26 of the
+deadlines that way), the tap a record written to shared memory. The other topics are subscribed as above.
 """
 
 from __future__ import annotations
