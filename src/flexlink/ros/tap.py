@@ -8,7 +8,7 @@ scalars and sequences, in field order) to the tap; the first message, serialized
 for the rest (names, frame id). The view (flexlink.ros.view) :meth:`TapReader.poll`\\ s it.
 
 This wraps ``Publisher.publish`` on the instance (rclpy 7.1: a plain class without ``__slots__``; pinned by
-tests/ros/test_tap.py), so the nodes stay unaware of the tap.
+tests/nodes/test_tap_publishers.py), so the nodes stay unaware of the tap.
 """
 
 from __future__ import annotations
@@ -104,7 +104,7 @@ class TapReader:
     A record's CDR is its stream's template with the stamp and the values written in place: the sequence
     lengths are the template's, so every value sits at a fixed offset of the serialized message (found once,
     from a serialization of the template with distinct marker values). 2 us a message instead of rclpy's
-    15 us serialization; tests/ros/test_tap.py pins it byte-equal to that."""
+    15 us serialization; tests/nodes/test_tap_publishers.py pins it byte-equal to that."""
 
     def __init__(self, path: str) -> None:
         from flexlink.ros.introspect import message_type  # (the view's process has it; a node's need not)
