@@ -103,8 +103,9 @@ class TapReader:
 
     A record's CDR is its stream's template with the stamp and the values written in place: the sequence
     lengths are the template's, so every value sits at a fixed offset of the serialized message (found once,
-    from a serialization of the template with distinct marker values). 2 us a message instead of rclpy's
-    15 us serialization; tests/nodes/test_tap_publishers.py pins it byte-equal to that."""
+    from a serialization of the template with distinct marker values). 2-5 us a message instead of rclpy's
+    15 us serialization. The bytes may differ from the publisher's in CDR padding, which rclpy leaves
+    uninitialised; tests/nodes/test_tap_publishers.py pins that they decode to the published message."""
 
     def __init__(self, path: str) -> None:
         from flexlink.ros.introspect import message_type  # (the view's process has it; a node's need not)
