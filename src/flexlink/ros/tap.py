@@ -21,6 +21,7 @@ from typing import Any
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message, serialize_message
 
+from flexlink.ros.convert import to_ns
 from flexlink.tap import TAP_ENV, Record, Stream, Tap, TapError
 
 _Runs = list[tuple[int, int, int, struct.Struct]]  # where a record's values go in its CDR (see _layout)
@@ -59,11 +60,6 @@ def _flattener(msg_class: type) -> Callable[[Any], list[float]]:
     return flatten
 
 
-def _stamp_ns(msg: Any) -> int:
-    stamp = msg.header.stamp
-    return stamp.sec * 1_000_000_000 + stamp.nanosec
-
-
 def _tap_publisher(publisher: Any, stream: Stream) -> None:
     publish = publisher.publish
     flatten = _flattener(publisher.msg_type)
@@ -78,7 +74,7 @@ def _tap_publisher(publisher: Any, stream: Stream) -> None:
         if width is None:
             width = len(values) if stream.begin(serialize_message(msg), len(values)) else -1
         if len(values) == width:  # a message of another shape than the template is not tapped
-            stream.write(_stamp_ns(msg), values)
+            stream.write(to_ns(msg.header.stamp), values)
 
     publisher.publish = tapped
 
