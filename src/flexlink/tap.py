@@ -22,7 +22,6 @@ import mmap
 import os
 import struct
 import tempfile
-import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -121,13 +120,13 @@ class Stream:
         self._record = struct.Struct(f"<qqq{width}dq")
         return True
 
-    def write(self, stamp_ns: int, values: Sequence[float]) -> None:
-        """Append one sample (``values`` of the width given to :meth:`begin`)."""
+    def write(self, stamp_ns: int, wall_ns: int, values: Sequence[float]) -> None:
+        """Append one sample published at ``wall_ns`` (``values`` of the width given to :meth:`begin`)."""
         if self._record is None:
             raise TapError(f"tap stream {self.topic}: write before begin")
         i = self._head
-        self._record.pack_into(self._buf, self._ring + (i % CAPACITY) * _SLOT, i, stamp_ns, time.time_ns(),
-                               *values, i)
+        at = self._ring + (i % CAPACITY) * _SLOT
+        self._record.pack_into(self._buf, at, i, stamp_ns, wall_ns, *values, i)
         self._head = i + 1
         _INDEX.pack_into(self._buf, self._offset, i + 1)  # published after the record is whole
 

@@ -14,7 +14,7 @@ from std_msgs.msg import Float64
 
 from flexlink.bag import GRAPH_TOPICS
 from flexlink.ros.convert import header, joint_state
-from flexlink.ros.tap import TapReader, attach, tapped_topics
+from flexlink.ros.tap import BATCH, TapReader, attach, tapped_topics
 from flexlink.tap import create
 from flexlink_msgs.msg import Reference
 
@@ -38,22 +38,26 @@ def test_tapped_publishers_deliver_and_the_tap_gives_back_what_they_published(ro
         assert "publish" not in vars(torque)  # not a tapped topic: untouched
         ros.wait_for(lambda: states.get_subscription_count() >= 1, what="the recorder matched")
         sent = []
-        for k in range(50):
+        n = 4 * BATCH  # written BATCH at a time
+        for k in range(n):
             sent.append(joint_state(1_000_000 * (k + 1), ["hub", "q_f1", "q_f2"], [0.01 * k, 1e-4 * k, -2e-6],
                                     [0.1, -0.2 * k, 0.0], 0.5 - 0.01 * k))
             states.publish(sent[-1])
             refs.publish(Reference(header=header(1_000_000 * (k + 1)), position=0.01 * k, velocity=math.pi,
                                    acceleration=-1e-300))
+            if k == BATCH - 2:
+                assert reader.poll("/joint_states") == []  # a batch not yet full
         states.publish(serialize_message(sent[0]))  # a serialized message is published, not tapped
-        ros.wait_for(lambda: len(received) == 51, what="every state delivered over DDS")
-        assert received.snapshot()[:50] == sent
+        ros.wait_for(lambda: len(received) == n + 1, what="every state delivered over DDS")
+        assert received.snapshot()[:n] == sent
         records = reader.poll("/joint_states")
         assert [reader.message("/joint_states", r) for r in records] == sent
         assert [deserialize_message(reader.cdr("/joint_states", r), JointState) for r in records] == sent
-        assert all(r.wall_ns > 0 for r in records)
+        walls = [r.wall_ns for r in records]  # when each was published, not when its batch was written
+        assert walls == sorted(walls) and len(set(walls)) > 1
         back = [reader.message("/reference", r) for r in reader.poll("/reference")]
         assert [(m.header.stamp.nanosec, m.position, m.velocity, m.acceleration) for m in back] == [
-            (1_000_000 * (k + 1), 0.01 * k, math.pi, -1e-300) for k in range(50)]
+            (1_000_000 * (k + 1), 0.01 * k, math.pi, -1e-300) for k in range(n)]
         assert reader.lost("/joint_states") == 0
     finally:
         reader.close()

@@ -8,8 +8,9 @@ import struct
 
 import pytest
 
-from flexlink.tap import CAPACITY, MAX_VALUES, Tap, TapError, create
+from flexlink.tap import CAPACITY, MAX_VALUES, Record, Tap, TapError, create
 
+WALL = 1_797_000_000_000_000_000  # a wall-clock time [ns] the writer stamps records with
 SLOT = 24 + 8 * MAX_VALUES + 8  # a record's slot: index, stamp, wall time, values, index
 STREAMS = {"/joint_states": "sensor_msgs/msg/JointState", "/reference": "flexlink_msgs/msg/Reference"}
 
@@ -25,28 +26,26 @@ def test_records_come_back_in_order_with_their_stamps_and_values(path):
         assert reader.streams["/joint_states"].read() == []  # no template yet: nothing
         assert js.begin(b"template", 3)
         for k in range(10):
-            js.write(1_000_000 * k, (k, -k, 0.5 * k))
+            js.write(1_000_000 * k, WALL + 1_000_000 * k, (k, -k, 0.5 * k))
         got = reader.streams["/joint_states"].read()
         assert [(r.stamp_ns, r.values) for r in got] == [(1_000_000 * k, (k, -k, 0.5 * k)) for k in range(10)]
-        walls = [r.wall_ns for r in got]
-        assert walls == sorted(walls)  # the writer's clock, in order
+        assert [r.wall_ns for r in got] == [WALL + 1_000_000 * k for k in range(10)]
         assert reader.streams["/joint_states"].template() == b"template"
         assert reader.streams["/joint_states"].read() == []  # read once
         assert reader.streams["/reference"].read() == []  # the other stream untouched
-        js.write(10_000_000, (1.0, 2.0, 3.0))
+        js.write(10_000_000, WALL + 10_000_000, (1.0, 2.0, 3.0))
         (last,) = reader.streams["/joint_states"].read()
-        assert (last.stamp_ns, last.values) == (10_000_000, (1.0, 2.0, 3.0))
-        assert last.wall_ns >= got[-1].wall_ns
+        assert last == Record(10_000_000, WALL + 10_000_000, (1.0, 2.0, 3.0))
 
 
 def test_a_reader_starts_at_the_newest_record(path):
     with Tap(path) as writer:
         ref = writer.streams["/reference"]
         ref.begin(b"t", 1)
-        ref.write(1, (1.0,))
+        ref.write(1, WALL + 1, (1.0,))
         with Tap(path) as late:
             assert late.streams["/reference"].read() == []
-            ref.write(2, (2.0,))
+            ref.write(2, WALL + 2, (2.0,))
             assert [r.stamp_ns for r in late.streams["/reference"].read()] == [2]
 
 
@@ -56,7 +55,7 @@ def test_a_lapped_reader_counts_the_lost_records_and_gets_the_rest_whole(path):
         js.begin(b"t", 2)
         total = CAPACITY + 100
         for k in range(total):
-            js.write(k, (float(k), float(-k)))
+            js.write(k, WALL + k, (float(k), float(-k)))
         got = rd.read()
         assert rd.lost == 100 and [r.stamp_ns for r in got] == list(range(100, total))
         assert all(r.values == (r.stamp_ns, -r.stamp_ns) for r in got)
@@ -67,7 +66,7 @@ def test_a_record_being_overwritten_is_counted_lost_not_returned(path):
         js, rd = writer.streams["/joint_states"], reader.streams["/joint_states"]
         js.begin(b"t", 1)
         for k in range(5):
-            js.write(k, (float(k),))
+            js.write(k, WALL + k, (float(k),))
         # the writer lapping the reader, caught halfway through record 2's slot: its leading index is the
         # new one, its trailing one still the old
         slot = js._ring + 2 * SLOT
@@ -83,7 +82,7 @@ def test_a_message_too_wide_for_a_record_marks_the_stream_not_tappable(path):
         assert refused.refused() and refused.template() is None
         assert not reader.streams["/reference"].refused()
         with pytest.raises(TapError, match="write before begin"):
-            writer.streams["/joint_states"].write(0, ())
+            writer.streams["/joint_states"].write(0, WALL + 0, ())
 
 
 def test_bad_tap_files_are_refused_saying_why(tmp_path, path):

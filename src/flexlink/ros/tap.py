@@ -4,8 +4,10 @@ reader that gives the messages back as the CDR the publisher sent.
 A launch with ``--view`` creates a tap for the loop topics (:data:`TAPPED_ROLES`) and names it to every
 process it starts in ``FLEXLINK_TAP``. A node process (flexlink.ros.node_main) then :func:`attach`\\ es it:
 each of its publishers on a tapped topic also writes every message's stamp and numeric fields (float64
-scalars and sequences, in field order) to the tap; the first message, serialized, is the stream's template
-for the rest (names, frame id). The view (flexlink.ros.view) :meth:`TapReader.poll`\\ s it.
+scalars and sequences, in field order) to the tap, :data:`BATCH` messages at a time (so a message must not
+be changed after it is published: the flexlink nodes build one per sample); the first message, serialized,
+is the stream's template for the rest (names, frame id). The view (flexlink.ros.view)
+:meth:`TapReader.poll`\\ s it.
 
 This wraps ``Publisher.publish`` on the instance (rclpy 7.1: a plain class without ``__slots__``; pinned by
 tests/nodes/test_tap_publishers.py), so the nodes stay unaware of the tap.
@@ -15,6 +17,7 @@ from __future__ import annotations
 
 import os
 import struct
+import time
 from collections.abc import Callable, Iterable
 from typing import Any
 
@@ -24,6 +27,9 @@ from rclpy.serialization import deserialize_message, serialize_message
 from flexlink.ros.convert import to_ns
 from flexlink.tap import TAP_ENV, Record, Stream, Tap, TapError
 
+# messages a tapped publisher gathers before writing them: one warm pass over 16 costs half what 16 passes
+# after each DDS write cost (5.5 against 12 us a publish on the 2-core VM); the view gets them 16 ms late
+BATCH = 16
 _Runs = list[tuple[int, int, int, struct.Struct]]  # where a record's values go in its CDR (see _layout)
 TAPPED_ROLES = ("joint_states", "reference")  # one message per loop sample, drawn by the view's scene
 NUMERIC = ("double", "sequence<double>")
@@ -64,17 +70,25 @@ def _tap_publisher(publisher: Any, stream: Stream) -> None:
     publish = publisher.publish
     flatten = _flattener(publisher.msg_type)
     width: int | None = None
+    pending: list[tuple[Any, int]] = []  # (message, wall time) published since the last write to the tap
 
     def tapped(msg: Any) -> None:
-        nonlocal width
         publish(msg)
         if isinstance(msg, bytes):
             return  # a serialized message: its values are not at hand (the flexlink nodes publish objects)
-        values = flatten(msg)
-        if width is None:
-            width = len(values) if stream.begin(serialize_message(msg), len(values)) else -1
-        if len(values) == width:  # a message of another shape than the template is not tapped
-            stream.write(to_ns(msg.header.stamp), values)
+        pending.append((msg, time.time_ns()))
+        if len(pending) >= BATCH:
+            write()
+
+    def write() -> None:
+        nonlocal width
+        for msg, wall_ns in pending:
+            values = flatten(msg)
+            if width is None:
+                width = len(values) if stream.begin(serialize_message(msg), len(values)) else -1
+            if len(values) == width:  # a message of another shape than the template is not tapped
+                stream.write(to_ns(msg.header.stamp), wall_ns, values)
+        pending.clear()
 
     publisher.publish = tapped
 
