@@ -30,8 +30,8 @@ from flexlink.errors import FlexlinkError
 
 TAP_ENV = "FLEXLINK_TAP"  # names the tap file to the processes of a launch
 MAGIC = b"FLXTAP1\0"
-CAPACITY = 2048  # records per stream: 2 s at 1 kHz, ample for a reader polling at 50 Hz
-MAX_VALUES = 64  # numeric values per record (a JointState of 3 joints has 9)
+CAPACITY = 8192  # records per stream: 8 s at 1 kHz (a SCHED_IDLE reader can be starved for seconds)
+MAX_VALUES = 32  # numeric values per record (a JointState of 3 joints has 9)
 TEMPLATE_MAX = 4096  # bytes of a stream's template
 NAME_MAX = 128  # bytes of a topic's or type's name
 

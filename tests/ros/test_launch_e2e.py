@@ -14,6 +14,7 @@ import select
 import signal
 import subprocess
 import time
+from pathlib import Path
 
 import pytest
 import yaml
@@ -156,3 +157,29 @@ def test_param_cli_lists_gets_sets_and_refuses_on_a_running_node(ros_env, tmp_pa
 def test_param_cli_reports_a_missing_node(ros_env):
     done = flexlink("param", "list", "/nobody", "--timeout", "1", env=ros_env)
     assert done.returncode == 1 and "node '/nobody' not found" in done.stderr
+
+
+def _tap_of(pid: int) -> str | None:
+    """The FLEXLINK_TAP a process was started with, if any."""
+    try:
+        environ = Path(f"/proc/{pid}/environ").read_bytes().split(b"\0")
+    except OSError:
+        return None
+    return next((e.split(b"=", 1)[1].decode() for e in environ if e.startswith(b"FLEXLINK_TAP=")), None)
+
+
+def test_a_launch_with_the_view_gives_its_processes_one_tap_and_removes_it_when_stopped(ros_env):
+    launch = [flexlink_path(), "launch", "sim_robust_adrc", "--view", "--view-port", "0"]  # lockstep
+    proc = Proc(launch, ros_env)
+    try:
+        proc.wait_for_line("time starts", timeout=120)
+        taps = [_tap_of(pid) for pid in processes_on_domain(ros_env["ROS_DOMAIN_ID"])]
+        named = [t for t in taps if t is not None]
+        assert len(named) == 2 and len(set(named)) == 1, taps  # the sim container and the view: the same file
+        tap = Path(named[0])
+        assert tap.exists() and tap.name.startswith("flexlink-tap-")
+        os.kill(proc.popen.pid, signal.SIGINT)
+        assert proc.finish(timeout=60) == 130
+    finally:
+        proc.kill()
+    assert not tap.exists()  # removed with the run, however it ended
