@@ -208,6 +208,8 @@ def _watched_run(seconds: float, idle_client: bool) -> tuple[dict, dict[str, int
     cpu = {**run.cpu_ms_per_s, "client": (time.process_time() - c0) * 1e3 / (time.monotonic() - t0)}
     done.set()
     watcher.join(timeout=30)
+    lost = [int(m.group(1)) for line in run.lines if (m := re.search(r"(\d+) tapped samples lost", line))]
+    received["tap_lost"] = sum(lost)  # the view's own count of samples it fell too far behind to read
     return run.summary("plant"), received, cpu
 
 
@@ -218,7 +220,7 @@ def bench_view(seconds: float = 30.0, pairs: int = 2) -> None:
     deadline hit rates side by side, how many of the plant's samples reached the client, the view's and
     the client's CPU."""
     rates: dict[str, list[float]] = {"without": [], "watched": [], "idle client": []}
-    reached, cpu = [], []
+    reached, cpu, tap_lost = [], [], []
     for _ in range(pairs):
         run = Run("sim_robust_adrc", "--mode", "realtime", "--duration", str(seconds))
         run.wait("loop closed: time starts")
@@ -229,6 +231,7 @@ def bench_view(seconds: float = 30.0, pairs: int = 2) -> None:
             cpu.append({("view" if k.isdigit() else k): round(v) for k, v in used.items()})  # view: by pid
             rates[label].append(1.0 - summary["deadline_misses"] / summary["steps"])
             reached.append(received.get("/joint_states", 0) / max(summary["samples"], 1))
+            tap_lost.append(received["tap_lost"])
     mean = {k: sum(v) / len(v) for k, v in rates.items()}
     for label in ("watched", "idle client"):
         emit(f"view_deadline_hit_rate{'_idle_client' if label == 'idle client' else ''}", mean[label],
@@ -236,7 +239,7 @@ def bench_view(seconds: float = 30.0, pairs: int = 2) -> None:
              goal="within 0.001 of the baseline", runs=f"{pairs} x {seconds:g} s each, alternated",
              each=str(rates[label]), without=str(rates["without"]))
     emit("view_joint_states_reached", min(reached), "fraction of the plant's samples", goal=">= 0.999",
-         each=str(reached), watched=", ".join(WATCHED), cpu_ms_per_s=str(cpu))
+         each=str(reached), tap_lost=str(tap_lost), watched=", ".join(WATCHED), cpu_ms_per_s=str(cpu))
 
 
 def bench_topic_hz(seconds: float = 40.0, window_s: float = 20.0) -> None:
