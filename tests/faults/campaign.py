@@ -44,6 +44,11 @@ TIMING_GOALS = True  # judge the timing goals (make faults); the quick cases in 
 # arm left the model's range (the plant's exit 1), which is a machine too small for the flood, not garbage
 # reaching the plant
 HOSTILE_RATE = 10_000.0
+# the hostile cases' realtime run [s] (the flood from 1 s after time starts, for 3 s); make test's quick case
+# runs 6 s at 1 kHz: on 2026-12-18's slower VM the 10 s run at 2 kHz failed 2 of 5 times the same way (the
+# recorded loop hit 0.21 of its deadlines, the controller answered 1277 of 7384 samples and the arm left the
+# model's range at 8.7 s, 4.7 s after the flood), every applied torque finite and bounded all the while
+HOSTILE_RUN_S = 10.0
 
 
 @dataclass
@@ -539,7 +544,7 @@ HOSTILE = {
 
 def _hostile_case(topic: str) -> Outcome:
     make, _ = HOSTILE[topic]
-    with recorded("sim_robust_adrc", "--mode", "realtime", "--duration", "10") as (env, g, bag):
+    with recorded("sim_robust_adrc", "--mode", "realtime", "--duration", str(HOSTILE_RUN_S)) as (env, g, bag):
         g.until("time starts")
         time.sleep(1.0)
         sent = _hostile(env, topic, make(), seconds=3.0, rate=HOSTILE_RATE)

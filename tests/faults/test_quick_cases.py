@@ -9,7 +9,8 @@ import pytest
 
 campaign.BAG_VARIANTS = 3  # damaged copies per kind here; make faults runs 20
 campaign.TIMING_GOALS = False  # speed is judged by make faults, not by a test on a possibly slow machine
-campaign.HOSTILE_RATE = 2_000.0  # the flood's behaviour here; make faults floods at 10 kHz
+campaign.HOSTILE_RATE = 1_000.0  # one hostile command per loop sample here; make faults floods at 10 kHz
+campaign.HOSTILE_RUN_S = 6.0  # and runs 10 s (a starved loop can diverge after the flood: see campaign.py)
 
 QUICK = [c for c in campaign.CASES if c.quick]
 
