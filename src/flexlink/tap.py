@@ -12,8 +12,9 @@ writer (the process whose node publishes the topic). A record is written between
 and read back only if both match, so a record the writer is overwriting (a reader more than ``capacity``
 samples behind) is counted lost, never returned torn. Readers start at the newest record.
 
-The file is ``create``d by the launcher, which removes it when the run ends; writers and readers ``open``
-it. ROS-free: flexlink.ros.tap puts messages in and takes them out.
+The file is ``create``d by the launcher, which removes it when the run ends (the files of launchers that
+died without doing so are swept by the next ``create``); writers and readers ``open`` it. ROS-free:
+flexlink.ros.tap puts messages in and takes them out.
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ from pathlib import Path
 from flexlink.errors import FlexlinkError
 
 TAP_ENV = "FLEXLINK_TAP"  # names the tap file to the processes of a launch
+PREFIX = "flexlink-tap-"  # a tap file's name: PREFIX, the creating process's pid, a random part
 MAGIC = b"FLXTAP1\0"
 CAPACITY = 8192  # records per stream: 8 s at 1 kHz (a SCHED_IDLE reader can be starved for seconds)
 MAX_VALUES = 32  # numeric values per record (a JointState of 3 joints has 9)
@@ -68,8 +70,9 @@ def create(streams: Mapping[str, str], directory: str | None = None) -> Path:
     one: memory, not disk); the caller removes it."""
     if directory is None:
         directory = "/dev/shm" if os.access("/dev/shm", os.W_OK) else tempfile.gettempdir()
+    sweep(directory)
     first = _first_block(len(streams))
-    fd, name = tempfile.mkstemp(prefix="flexlink-tap-", dir=directory)
+    fd, name = tempfile.mkstemp(prefix=f"{PREFIX}{os.getpid()}-", dir=directory)
     try:
         entries = []
         for topic, msgtype in streams.items():
@@ -86,6 +89,24 @@ def create(streams: Mapping[str, str], directory: str | None = None) -> Path:
         raise
     os.close(fd)
     return Path(name)
+
+
+def sweep(directory: str) -> list[Path]:
+    """Remove the tap files in ``directory`` whose launcher is gone (one killed with SIGKILL cannot remove
+    its own); the paths removed."""
+    removed = []
+    for path in Path(directory).glob(f"{PREFIX}*-*"):
+        pid = path.name[len(PREFIX) :].split("-", 1)[0]
+        if not pid.isdigit() or int(pid) == os.getpid():
+            continue
+        try:
+            os.kill(int(pid), 0)
+        except ProcessLookupError:
+            path.unlink(missing_ok=True)
+            removed.append(path)
+        except PermissionError:
+            pass  # alive, another user's
+    return removed
 
 
 class Stream:

@@ -4,7 +4,10 @@ record; bad files are refused with the reason."""
 
 from __future__ import annotations
 
+import os
 import struct
+import subprocess
+import sys
 
 import pytest
 
@@ -100,3 +103,17 @@ def test_bad_tap_files_are_refused_saying_why(tmp_path, path):
         Tap(tmp_path / "cut")
     with pytest.raises(TapError, match="names over"):
         create({"/" + "x" * 200: "std_msgs/msg/Float64"}, directory=str(tmp_path))
+
+
+def test_a_new_tap_sweeps_the_files_of_launchers_that_are_gone(tmp_path):
+    gone = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True,
+                          text=True, check=True)
+    stale = tmp_path / f"flexlink-tap-{int(gone.stdout)}-abc"  # its launcher killed before it removed it
+    stale.write_bytes(b"x")
+    live = tmp_path / f"flexlink-tap-{os.getppid()}-def"  # a launcher still running
+    live.write_bytes(b"x")
+    other = tmp_path / "flexlink-tap-notes.txt"
+    other.write_bytes(b"x")
+    made = create(STREAMS, directory=str(tmp_path))
+    assert not stale.exists() and live.exists() and other.exists()
+    assert made.name.startswith(f"flexlink-tap-{os.getpid()}-")
