@@ -363,11 +363,12 @@ def topic_rate(
     with graph(spin_time) as g:
         cls = g.topic_type(topic, msgtype)
         stats = Interval(window)
-        ends: list[bytes] = []  # the first and the last message received
+        ends: dict[str, bytes] = {}  # the first and the last message received
 
         def received(data: bytes) -> None:
             stats.add(time.monotonic(), len(data))
-            ends[min(len(ends), 1):] = [data]
+            ends.setdefault("first", data)
+            ends["last"] = data
 
         g.node.create_subscription(cls, topic, received, qos(reliability, 1000), raw=True)
         calc = stats.rate if what == "hz" else stats.bandwidth
@@ -393,7 +394,7 @@ def topic_rate(
                 flush=True,
             )
         if report is not None and last is not None:  # with the stamps of the first and last, if stamped
-            report({**last, "count": stats.count, "stamps_ns": _stamps(ends)})
+            report({**last, "count": stats.count, "stamps_ns": _stamps([ends["first"], ends["last"]])})
         return last
 
 
