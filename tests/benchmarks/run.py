@@ -171,10 +171,11 @@ def bench_realtime() -> None:
 WATCHED = ("/scene", "/joint_states", "/reference")  # a 3D panel and a plot of q_r against q_d
 
 
-def _watched_run(seconds: float, idle_client: bool) -> tuple[dict, dict[str, int], dict[str, float]]:
+def _watched_run(seconds: float, idle_client: bool) -> tuple[dict, dict[str, int], dict[str, float], int]:
     """A realtime run with `--view` and a Foxglove client subscribed to WATCHED for the whole run (its
     thread SCHED_IDLE with ``idle_client``): the plant's summary, the messages the client received per
-    topic, the processes' CPU [ms/s] with the client's (this process's) as "client"."""
+    topic, the processes' CPU [ms/s] with the client's (this process's) as "client", and the tapped
+    samples the view lost."""
     import re
     import threading
 
@@ -209,8 +210,8 @@ def _watched_run(seconds: float, idle_client: bool) -> tuple[dict, dict[str, int
     done.set()
     watcher.join(timeout=30)
     lost = [int(m.group(1)) for line in run.lines if (m := re.search(r"(\d+) tapped samples lost", line))]
-    received["tap_lost"] = sum(lost)  # the view's own count of samples it fell too far behind to read
-    return run.summary("plant"), received, cpu
+    # with the view's own count of the tapped samples it fell too far behind to read
+    return run.summary("plant"), received, cpu, sum(lost)
 
 
 def bench_view(seconds: float = 30.0, pairs: int = 2) -> None:
@@ -227,11 +228,11 @@ def bench_view(seconds: float = 30.0, pairs: int = 2) -> None:
         q = run.summary("plant")
         rates["without"].append(1.0 - q["deadline_misses"] / q["steps"])
         for label in ("watched", "idle client"):
-            summary, received, used = _watched_run(seconds, idle_client=label == "idle client")
+            summary, received, used, lost = _watched_run(seconds, idle_client=label == "idle client")
             cpu.append({("view" if k.isdigit() else k): round(v) for k, v in used.items()})  # view: by pid
             rates[label].append(1.0 - summary["deadline_misses"] / summary["steps"])
             reached.append(received.get("/joint_states", 0) / max(summary["samples"], 1))
-            tap_lost.append(received["tap_lost"])
+            tap_lost.append(lost)
     mean = {k: sum(v) / len(v) for k, v in rates.items()}
     for label in ("watched", "idle client"):
         emit(f"view_deadline_hit_rate{'_idle_client' if label == 'idle client' else ''}", mean[label],

@@ -57,10 +57,11 @@ def flush_publishers(node: Node, timeout: float = FLUSH_TIMEOUT) -> bool:
 def _attach_tap(nodes: Sequence[Node]) -> None:
     """The launch's sample tap (``FLEXLINK_TAP``, flexlink.ros.tap) on ``nodes``' loop-topic publishers, if
     it has one (its file stays mapped while the publishers that write it live)."""
-    if os.environ.get(TAP_ENV):
+    path = os.environ.get(TAP_ENV)
+    if path:
         from flexlink.ros.tap import attach  # (a process outside a launch's view never loads it)
 
-        attach(nodes)
+        attach(nodes, path)
 
 
 def _refusal(err: Exception) -> str:

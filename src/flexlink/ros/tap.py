@@ -15,7 +15,6 @@ tests/nodes/test_tap_publishers.py), so the nodes stay unaware of the tap.
 
 from __future__ import annotations
 
-import os
 import struct
 import time
 from collections.abc import Callable, Iterable
@@ -25,7 +24,7 @@ from rclpy.node import Node
 from rclpy.serialization import deserialize_message, serialize_message
 
 from flexlink.ros.convert import to_ns
-from flexlink.tap import TAP_ENV, Record, Stream, Tap, TapError
+from flexlink.tap import Record, Stream, Tap, TapError
 
 # messages a tapped publisher gathers before writing them: one warm pass over 16 costs half what 16 passes
 # after each DDS write cost (5.5 against 12 us a publish on the 2-core VM); the view gets them 16 ms late
@@ -93,12 +92,9 @@ def _tap_publisher(publisher: Any, stream: Stream) -> None:
     publisher.publish = tapped
 
 
-def attach(nodes: Iterable[Node], path: str | None = None) -> Tap | None:
-    """Tap the publishers of ``nodes`` on the topics of the tap file ``path`` (default ``FLEXLINK_TAP``;
-    none: nothing is done). The tap, to keep open while the nodes publish."""
-    path = os.environ.get(TAP_ENV) if path is None else path
-    if not path:
-        return None
+def attach(nodes: Iterable[Node], path: str) -> Tap:
+    """Tap the publishers of ``nodes`` on the topics of the tap file ``path``. The tap, to keep open while
+    the nodes publish."""
     tap = Tap(path)
     for node in nodes:
         for publisher in node.publishers:

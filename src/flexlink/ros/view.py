@@ -47,7 +47,7 @@ from flexlink.ros.convert import MessageError, raw_stamp_ns
 from flexlink.ros.introspect import message_type
 from flexlink.ros.observer import ObserverNode
 from flexlink.ros.recorder import graph_role
-from flexlink.ros.tap import TapReader
+from flexlink.ros.tap import TAPPED_ROLES, TapReader
 from flexlink.scene import ArmScene
 from flexlink.tap import Record
 from flexlink.viewer import SCENE_RATE, SCENE_TOPIC, Throttle, scene_update
@@ -55,7 +55,7 @@ from flexlink_msgs.msg import Reference
 
 # best effort: a viewer that falls behind drops samples, it never holds a publisher back
 VIEW_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT)
-SCENE_INPUTS = ("joint_states", "reference")  # the graph roles the scene is drawn from
+SCENE_INPUTS = TAPPED_ROLES  # the graph roles the scene is drawn from: the loop's per-sample topics
 ASK_PERIOD = 1.0  # s between asks for the plant's arm parameters until it answers
 VIEW_NICE = 10  # `flexlink view` runs at this nice: behind the loop's processes when the CPU is short
 TAP_POLL = 0.02  # s between reads of a launch's tap: 20 samples a read, scene frames 30 ms late at most
@@ -128,9 +128,7 @@ class LiveView(ObserverNode):
         self._plant = self.node.resolve_topic_name(plant)  # the plant's full node name, as events carry it
         self._tap = TapReader(tap) if tap else None
         self._tapped: set[str] = set()
-        self._ref_stamps: list[int] = []  # the tapped references of the last poll (and the one before)
-        self._ref_records: list[Record] = []
-        self._ref_topic = ""
+        self._ref_records: list[Record] = []  # the tapped references of the last poll (and the one before)
         if self._tap is not None:
             self._tapped = self._tap.topics & set(self._channels)
             self.node.create_timer(TAP_POLL, self._poll_tap)
@@ -232,6 +230,7 @@ class LiveView(ObserverNode):
             self._reconcile()
         with self._lock:
             watched = {t for t, c in self._watched.items() if c}
+        ref_topic = next((t for t in tapped if self._roles[t] == "reference"), "")
         states = []
         for topic in sorted(tapped, key=lambda t: self._roles[t] != "reference"):  # references first
             records = self._tap.poll(topic)
@@ -241,16 +240,15 @@ class LiveView(ObserverNode):
                 self.forwarded += len(records)
             if self._roles[topic] == "reference" and records:
                 self._ref_records = [*self._ref_records[-1:], *records]
-                self._ref_stamps = [r.stamp_ns for r in self._ref_records]
-                self._ref_topic = topic
             elif self._roles[topic] == "joint_states":
                 states = [(topic, r) for r in records]
         if SCENE_TOPIC not in watched:
             return
         for topic, r in states:
             if self._throttle.due(r.stamp_ns):
-                k = bisect.bisect_right(self._ref_stamps, r.stamp_ns) - 1  # the reference of that sample
-                q_d = (self._tap.message(self._ref_topic, self._ref_records[max(k, 0)]).position
+                # the reference of that sample: the newest stamped at or before it
+                k = bisect.bisect_right(self._ref_records, r.stamp_ns, key=lambda x: x.stamp_ns) - 1
+                q_d = (self._tap.message(ref_topic, self._ref_records[max(k, 0)]).position
                        if self._ref_records else None)
                 self._render(r.stamp_ns, self._tap.message(topic, r).position, q_d, r.wall_ns)
 
