@@ -459,16 +459,23 @@ def node_info(out: TextIO, full: str, spin_time: float = SPIN_TIME) -> int:
             raise IntrospectError(
                 f"node {full!r} not found within {spin_time:g} s; nodes: {', '.join(g.nodes()) or 'none'}"
             )
-        g.spin_for(0.3)  # its endpoints arrive with it, not always in the same discovery message
-        print(f"{ns.rstrip('/')}/{name}", file=out)
         sections: Sequence[tuple[str, Callable]] = (
             ("Subscribers", g.node.get_subscriber_names_and_types_by_node),
             ("Publishers", g.node.get_publisher_names_and_types_by_node),
             ("Service Servers", g.node.get_service_names_and_types_by_node),
             ("Service Clients", g.node.get_client_names_and_types_by_node),
         )
-        for title, query in sections:
+
+        def endpoints() -> list[list[tuple[str, list[str]]]]:
+            return [sorted(query(name, ns)) for _, query in sections]
+
+        # its endpoints arrive after it, not all in one discovery message (a CI run printed the controller's
+        # subscribers and no publishers 0.3 s after the node was seen): the first, then until they settle
+        g.until(lambda: any(endpoints()))
+        found = g.settled(endpoints, quiet=NODES_QUIET) or endpoints()
+        print(f"{ns.rstrip('/')}/{name}", file=out)
+        for (title, _), entries in zip(sections, found, strict=True):
             print(f"  {title}:", file=out)
-            for topic, types in sorted(query(name, ns)):
+            for topic, types in entries:
                 print(f"    {topic}: {', '.join(types)}", file=out)
     return 0
