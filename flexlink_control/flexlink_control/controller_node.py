@@ -56,6 +56,7 @@ from flexlink.ros.convert import (
     MessageError,
     controller_status,
     estimate,
+    float64,
     joint_sample,
     ref_sample,
     seconds_to_ns,
@@ -256,7 +257,7 @@ class ControllerNode(Node):
             "plant with use_sim_time:=true (flexlink launch does), or run the plant with mode:=realtime; "
             "commanding zero torque", throttle_duration_sec=5.0)
         zero = ControlOutput(self.law.name, 0.0, 0.0, 0.0, 0.0, False, 0.0)
-        self._cmd_pub.publish(Float64(data=0.0))
+        self._cmd_pub.publish(float64(0.0))
         self._status_pub.publish(controller_status(ns, zero, True))
 
     def _check_stale(self, ns: int) -> None:
@@ -273,7 +274,7 @@ class ControllerNode(Node):
 
     def _publish(self, ns: int, out: ControlOutput, stale: bool) -> None:
         self._done_ns = ns
-        self._cmd_pub.publish(Float64(data=out.tau))
+        self._cmd_pub.publish(float64(out.tau))
         self._status_pub.publish(controller_status(ns, out, stale))
 
 

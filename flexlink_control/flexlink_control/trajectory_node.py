@@ -3,8 +3,8 @@
 Subscribes ``joint_states`` and publishes ``reference`` stamped with each state's stamp, in both timing
 modes. Triggering on the state rather than on /clock gives the controller exactly one reference per
 state with the identical stamp (which is how it pairs inputs), needs no use_sim_time, and works the same
-behind the hardware bridge, which publishes no /clock. Only the stamp is read, straight from the
-serialized message (a raw subscription: building the Python JointState cost more than the reference).
+behind the hardware bridge, which publishes no /clock. Only the stamp is read; the state arrives as the
+plant's own message object inside a container (flexlink.ros.intra), so the subscription is typed.
 The profile's time origin is the first state's stamp (0 in lockstep; the system time of the first sample
 in realtime and on hardware), so ``t0`` delays the move relative to the first sample.
 A parameter change rebuilds the profile from the next sample (changing a target in the middle of a move
@@ -18,7 +18,7 @@ import sys
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from flexlink.ros.convert import MessageError, ns_to_seconds, raw_stamp_ns, reference
+from flexlink.ros.convert import ns_to_seconds, reference, to_ns
 from flexlink.ros.node_main import run_node
 from flexlink.ros.params import declare_specs
 from flexlink.ros.qos import CONTROL_QOS, INPUT_QOS
@@ -39,7 +39,7 @@ class TrajectoryNode(Node):
         self.profile = make_trajectory(**self.p)
         self._origin_ns: int | None = None
         self._pub = self.create_publisher(Reference, "reference", CONTROL_QOS)
-        self.create_subscription(JointState, "joint_states", self._on_state, INPUT_QOS, raw=True)
+        self.create_subscription(JointState, "joint_states", self._on_state, INPUT_QOS)
         shown = ", ".join(f"{k} = {self.p[k]:g}" for k in PROFILE_KEYS[self.p["profile"]])
         self.get_logger().info(f"{self.p['profile']} reference ({shown}); its time 0 is the first "
                                "joint_states")
@@ -47,12 +47,8 @@ class TrajectoryNode(Node):
     def _rebuild(self, changes: dict, merged: dict) -> None:
         self.profile = make_trajectory(**merged)
 
-    def _on_state(self, data: bytes) -> None:
-        try:
-            ns = raw_stamp_ns(data)
-        except MessageError as err:
-            self.get_logger().warning(f"ignored joint_states: {err}", throttle_duration_sec=1.0)
-            return
+    def _on_state(self, msg: JointState) -> None:
+        ns = to_ns(msg.header.stamp)
         if self._origin_ns is None:
             self._origin_ns = ns
         self._pub.publish(reference(ns, self.profile.sample(ns_to_seconds(ns - self._origin_ns))))

@@ -58,13 +58,13 @@ from flexlink.model.arm import ARM_PARAMS, ArmParameters
 from flexlink.model.plant import Plant
 from flexlink.params import ParamSpec
 from flexlink.ros.convert import (
+    clock,
     header,
     joint_names,
     joint_state,
     seconds_to_ns,
     summary_values,
     to_ns,
-    to_time,
 )
 from flexlink.ros.executor import newest_only, superseded
 from flexlink.ros.node_main import run_node
@@ -261,8 +261,7 @@ class PlantNode(Node):
                 if len(self._sent) > SENT_KEPT:
                     del self._sent[next(iter(self._sent))]
         self.stats["samples"] += 1
-        stamp = to_time(ns)
-        self._clock_pub.publish(ClockMsg(clock=stamp))
+        self._clock_pub.publish(clock(ns))
         self._state_pub.publish(joint_state(ns, self._names, q, self.plant.dq.tolist(), self.applied))
 
     def _admit(self, tau: float) -> float:

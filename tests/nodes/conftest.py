@@ -124,15 +124,30 @@ class Ros:
         assert not thread.is_alive(), f"executor thread of {node.get_name()} did not stop"
         node.destroy_node()
 
+    def container(self, nodes: list[Node], audit: bool = False) -> None:
+        """Spin ``nodes`` together on one executor thread, as a container process does (intra-process
+        delivery between them; ``audit``: a callback that modifies a shared message fails the spin)."""
+        executor = LeanExecutor(context=self.context, audit=audit)
+        for node in nodes:
+            executor.add_node(node)
+        thread = threading.Thread(target=executor.spin, name="spin-container", daemon=True)
+        thread.start()
+        for node in nodes:
+            self._spinners[node] = (executor, thread)
+
     def node(self, cls: type, name: str | None = None, namespace: str | None = None, **params: Any) -> Any:
         """Create node class ``cls`` in this context with start-up parameters ``params`` and spin it."""
+        return self.add(self.make(cls, name, namespace, **params))
+
+    def make(self, cls: type, name: str | None = None, namespace: str | None = None, **params: Any) -> Any:
+        """Node class ``cls`` in this context with start-up parameters ``params``, not yet spinning."""
         kwargs: dict[str, Any] = dict(context=self.context,
                                       parameter_overrides=[Parameter(k, value=v) for k, v in params.items()])
         if name is not None or namespace is not None:
             cli = ["--ros-args"] + (["-r", f"__node:={name}"] if name else []) + \
                 (["-r", f"__ns:={namespace}"] if namespace else [])
             kwargs["cli_args"] = cli
-        return self.add(cls(**kwargs))
+        return cls(**kwargs)
 
     def recorder(self, msg_type: type, topic: str, **kwargs: Any) -> Recorder:
         return Recorder(self.helper, msg_type, topic, **kwargs)
@@ -199,10 +214,12 @@ class Ros:
     # --- the simulated graph, in-process ----------------------------------------------------------------
     def lockstep(self, duration: float, plant: dict | None = None, eso: dict | None = None,
                  controller: dict | None = None, trajectory: dict | None = None,
-                 during: Callable[[Any], None] | None = None) -> dict[str, list]:
+                 during: Callable[[Any], None] | None = None, container: bool = False,
+                 audit: bool = False) -> dict[str, list]:
         """Run plant + eso + controller + trajectory in lockstep for ``duration`` s of simulated time and
         return the messages of every topic (``raw`` CDR payloads under ``raw/<topic>``). ``during(plant)``
-        runs on this thread while the loop runs (retuning through the parameter services, ...)."""
+        runs on this thread while the loop runs (retuning through the parameter services, ...). Each node
+        spins on its own executor (over DDS), or with ``container`` all four on one (intra-process)."""
 
         topics = {"joint_states": JointState, "reference": Reference, "eso/estimate": EsoEstimate,
                   "torque_command": Float64, "controller/status": ControllerStatus, "/clock": Clock}
@@ -212,11 +229,16 @@ class Ros:
             recs[topic] = self.recorder(msg_type, topic, qos=qos)
             recs["raw/" + topic] = self.recorder(msg_type, topic, qos=qos, raw=True)
         sim_time = {"use_sim_time": True}
-        nodes = [self.node(EsoNode, **sim_time, **(eso or {})),
-                 self.node(ControllerNode, **sim_time, **(controller or {})),
-                 self.node(TrajectoryNode, **sim_time, **(trajectory or {}))]
-        node = self.node(PlantNode, duration=duration, min_subscribers=5, **(plant or {}))
-        nodes.append(node)
+        nodes = [self.make(EsoNode, **sim_time, **(eso or {})),
+                 self.make(ControllerNode, **sim_time, **(controller or {})),
+                 self.make(TrajectoryNode, **sim_time, **(trajectory or {})),
+                 self.make(PlantNode, duration=duration, min_subscribers=5, **(plant or {}))]
+        node = nodes[-1]
+        if container:
+            self.container(nodes, audit)
+        else:
+            for n in nodes:
+                self.add(n)
         if during is not None:
             during(node)
         self.wait_for(node.done.done, what="the end of the lockstep run")

@@ -76,6 +76,20 @@ def test_same_parameters_and_seed_give_identical_payloads_on_every_topic(ros):
     assert other["raw/joint_states"] != first["raw/joint_states"]
 
 
+def test_in_one_container_the_graph_gives_the_dds_paths_payloads_and_leaves_shared_messages_alone(ros):
+    """The four nodes on one executor hand each other message objects (flexlink.ros.intra): the payloads
+    are those of the graph over DDS, byte for byte, and no node modifies a message it received (the
+    audit serializes each one before and after every callback; a change would end the run)."""
+    values = dict(disturbance_std=0.02, noise_std=1e-5, seed=3)
+    shared = ros.lockstep(0.5, plant=values, container=True, audit=True)
+    dds = ros.lockstep(0.5, plant=values)
+    assert shared["plant"].stats == dds["plant"].stats
+    for topic in ("joint_states", "reference", "eso/estimate", "torque_command", "controller/status",
+                  "/clock"):
+        a, b = shared["raw/" + topic], dds["raw/" + topic]
+        assert len(a) == len(b) > 0 and a == b, f"{topic}: the container's payloads differ from DDS's"
+
+
 def test_retuning_through_the_parameter_service_changes_the_running_loop(ros):
     """Ks and omega0 set mid-run via SetParameters: the ESO reports the new bandwidth from the next
     sample on, and the controller's torque departs from an untouched run's after the change."""

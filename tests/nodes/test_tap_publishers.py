@@ -33,9 +33,11 @@ def test_tapped_publishers_deliver_and_the_tap_gives_back_what_they_published(ro
     received = ros.recorder(JointState, "/joint_states")
     reader = TapReader(str(path))
     try:
+        # the executor's intra-process publish, if any, is what the tap wraps
+        before = {p: vars(p).get("publish") for p in (states, refs, torque)}
         attach([node], str(path))
-        assert "publish" in vars(states) and "publish" in vars(refs)  # shadowed on the instance
-        assert "publish" not in vars(torque)  # not a tapped topic: untouched
+        assert all(vars(p)["publish"] is not before[p] for p in (states, refs))  # shadowed on the instance
+        assert vars(torque).get("publish") is before[torque]  # not a tapped topic: untouched
         ros.wait_for(lambda: states.get_subscription_count() >= 1, what="the recorder matched")
         sent = []
         n = 4 * BATCH  # written BATCH at a time

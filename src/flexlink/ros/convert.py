@@ -13,12 +13,14 @@ from __future__ import annotations
 
 import math
 import struct
+from array import array
 from collections.abc import Sequence
-from typing import NamedTuple
+from typing import Any, NamedTuple, TypeVar
 
 from builtin_interfaces.msg import Time
+from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Header
+from std_msgs.msg import Float64, Header
 
 from flexlink.control.laws import ControlOutput
 from flexlink.errors import FlexlinkError
@@ -26,6 +28,7 @@ from flexlink.trajectory import RefSample
 from flexlink_msgs.msg import ControllerStatus, EsoEstimate, Reference
 
 _NS = 1_000_000_000
+_M = TypeVar("_M")
 
 
 class MessageError(FlexlinkError):
@@ -37,11 +40,35 @@ def joint_names(modes: int) -> list[str]:
     return ["hub"] + [f"mode{i}" for i in range(1, modes + 1)]
 
 
+# --- building the loop's messages ---------------------------------------------------------------------
+# rosidl's generated constructors build a default of every nested message they are then given (a JointState
+# made 4 Time and 2 Header objects: 6 us of the loop's budget per message on the 2-core VM, 0.5 us this way).
+# These store the fields as the generated setters do (rosidl_generator_py, Jazzy: a slot `_<field>` per
+# field, `_check_fields`, float64 sequences as array('d')); tests/unit/test_convert.py pins that each
+# message equals, and serializes as, the generated constructor's.
+def _new(cls: type[_M], **slots: Any) -> _M:
+    msg = cls.__new__(cls)
+    msg._check_fields = False  # type: ignore[attr-defined]
+    for name, value in slots.items():
+        setattr(msg, name, value)
+    return msg
+
+
+def float64(value: float) -> Float64:
+    """std_msgs/Float64 of ``value``."""
+    return _new(Float64, _data=float(value))
+
+
+def clock(ns: int) -> Clock:
+    """rosgraph_msgs/Clock at ``ns`` nanoseconds."""
+    return _new(Clock, _clock=to_time(ns))
+
+
 # --- stamps -------------------------------------------------------------------------------------------
 def to_time(ns: int) -> Time:
     """builtin_interfaces/Time of ``ns`` nanoseconds (>= 0)."""
     sec, nanosec = divmod(int(ns), _NS)
-    return Time(sec=sec, nanosec=nanosec)
+    return _new(Time, _sec=sec, _nanosec=nanosec)
 
 
 def seconds_to_ns(t: float) -> int:
@@ -81,7 +108,7 @@ def summary_values(summary: dict) -> dict:
 
 def header(ns: int) -> Header:
     """std_msgs/Header stamped ``ns`` nanoseconds."""
-    return Header(stamp=to_time(ns))
+    return _new(Header, _stamp=to_time(ns), _frame_id="")
 
 
 def _finite(values: Sequence[float]) -> bool:
@@ -100,9 +127,10 @@ class JointSample(NamedTuple):
 
 def joint_state(ns: int, names: list[str], q: Sequence[float], dq: Sequence[float], tau: float) -> JointState:
     """The joint_states message of one sample (see the module docstring)."""
-    effort = [0.0] * len(names)
-    effort[0] = float(tau)
-    return JointState(header=header(ns), name=names, position=list(q), velocity=list(dq), effort=effort)
+    effort = array("d", bytes(8 * len(names)))
+    effort[0] = tau
+    return _new(JointState, _header=header(ns), _name=list(names), _position=array("d", q),
+                _velocity=array("d", dq), _effort=effort)
 
 
 def joint_sample(msg: JointState) -> JointSample:
@@ -123,8 +151,8 @@ def joint_sample(msg: JointState) -> JointSample:
 
 # --- reference ------------------------------------------------------------------------------------------
 def reference(ns: int, ref: RefSample) -> Reference:
-    return Reference(header=header(ns), position=ref.position, velocity=ref.velocity,
-                     acceleration=ref.acceleration)
+    return _new(Reference, _header=header(ns), _position=float(ref.position), _velocity=float(ref.velocity),
+                _acceleration=float(ref.acceleration))
 
 
 def ref_sample(msg: Reference) -> RefSample:
@@ -137,7 +165,8 @@ def ref_sample(msg: Reference) -> RefSample:
 # --- eso/estimate ---------------------------------------------------------------------------------------
 def eso_estimate(ns: int, est: tuple[float, float, float], omega0: float, b0: float) -> EsoEstimate:
     x1, x2, f = est
-    return EsoEstimate(header=header(ns), x1_hat=x1, x2_hat=x2, f_hat=f, omega0=omega0, b0=b0)
+    return _new(EsoEstimate, _header=header(ns), _x1_hat=float(x1), _x2_hat=float(x2), _f_hat=float(f),
+                _omega0=float(omega0), _b0=float(b0))
 
 
 def estimate(msg: EsoEstimate) -> tuple[float, float, float]:
@@ -149,6 +178,6 @@ def estimate(msg: EsoEstimate) -> tuple[float, float, float]:
 
 # --- controller/status ----------------------------------------------------------------------------------
 def controller_status(ns: int, out: ControlOutput, stale: bool = False) -> ControllerStatus:
-    return ControllerStatus(header=header(ns), law=out.law, s=out.s, u0=out.u0,
-                            tau_unsaturated=out.tau_unsaturated, tau=out.tau, saturated=out.saturated,
-                            lyapunov=out.lyapunov, stale=stale)
+    return _new(ControllerStatus, _header=header(ns), _law=str(out.law), _s=float(out.s), _u0=float(out.u0),
+                _tau_unsaturated=float(out.tau_unsaturated), _tau=float(out.tau),
+                _saturated=bool(out.saturated), _lyapunov=float(out.lyapunov), _stale=bool(stale))

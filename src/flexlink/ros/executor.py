@@ -61,10 +61,15 @@ from rclpy.subscription import Subscription
 from rclpy.task import Future, Task
 
 from flexlink.errors import FlexlinkError
+from flexlink.ros.intra import IntraProcess, LocalSubscription
 
 RCLPY_VERSION = "7.1.6"  # the rclpy whose internals this module uses (tests check the installed one)
 MAX_WAIT = 0.05  # s: the longest one wait lasts, so a signal is handled within about this time
 EVENT_POLL = 0.1  # s between polls of the QoS event handlers
+# s: the longest a chain of local deliveries runs before the wait set is polled (timers, services, DDS);
+# a lockstep container's chain never ends by itself
+DDS_POLL = 0.001
+LOCAL_BATCH = 64  # local deliveries run per spin_once between two checks of the poll time
 
 
 def newest_only(subscription: Subscription) -> Subscription:
@@ -99,7 +104,8 @@ class _WaitSet:
     adds: list = field(default_factory=list)  # (bound add method, handle) re-added on each wake
     waitables: list = field(default_factory=list)  # (waitable, node) waited on
     event_handlers: list = field(default_factory=list)  # (event handler, node) polled
-    subscriptions: dict = field(default_factory=dict)  # pointer -> (subscription, node, newest_only)
+    # pointer -> (subscription, node, newest_only, its LocalSubscription or None)
+    subscriptions: dict = field(default_factory=dict)
     timers: dict = field(default_factory=dict)
     services: dict = field(default_factory=dict)
     clients: dict = field(default_factory=dict)
@@ -109,9 +115,13 @@ class _WaitSet:
 class LeanExecutor(Executor):
     """Single-threaded executor with a persistent wait set (see the module docstring)."""
 
-    def __init__(self, *, context: Context | None = None, max_wait: float = MAX_WAIT) -> None:
+    def __init__(self, *, context: Context | None = None, max_wait: float = MAX_WAIT,
+                 intra_process: bool = True, audit: bool = False) -> None:
         super().__init__(context=context)
         self.max_wait = max_wait
+        # the nodes' local deliveries (flexlink.ros.intra); None: every message over DDS, as rclpy does
+        self.intra = IntraProcess(self._wake_from_thread, audit=audit) if intra_process else None
+        self._next_poll = 0.0
         self._dirty = True
         self._ws: _WaitSet | None = None
         self._next_event_poll = 0.0
@@ -121,7 +131,12 @@ class LeanExecutor(Executor):
         # callback may shut its own executor down.
         self._spin_lock = threading.RLock()
         self.rebuilds = 0  # how often the wait set was built (tests check it is not per wake)
-        self.skipped = 0  # messages of newest_only subscriptions never handed to their callback
+        self._skipped = 0  # taken from DDS by a newest_only subscription and never handed to its callback
+
+    @property
+    def skipped(self) -> int:
+        """Messages of newest_only subscriptions never handed to their callback (DDS and local)."""
+        return self._skipped + (self.intra.skipped if self.intra is not None else 0)
 
     # --- entity set changes ----------------------------------------------------------------------------
     def wake(self) -> None:
@@ -130,9 +145,17 @@ class LeanExecutor(Executor):
             if self._guard is not None:
                 self._guard.trigger()
 
+    def _wake_from_thread(self) -> None:
+        with self._shutdown_lock:
+            if self._guard is not None:
+                self._guard.trigger()
+
     def add_node(self, node: Node) -> bool:
         self._dirty = True
-        return super().add_node(node)
+        added = super().add_node(node)
+        if self.intra is not None:  # at once: what wraps a publisher later (the tap) wraps the local path
+            self.intra.update(self.get_nodes())
+        return added
 
     def remove_node(self, node: Node) -> None:
         self._dirty = True
@@ -159,6 +182,9 @@ class LeanExecutor(Executor):
         self._dirty = False
         self.rebuilds += 1
         stack = ExitStack()
+        intra = self.intra
+        if intra is not None:
+            intra.update(self.get_nodes())
         ws_adds: list = []
         maps: dict[str, dict] = {k: {} for k in ("subscription", "timer", "service", "client", "guard")}
         waitables: list = []
@@ -170,7 +196,8 @@ class LeanExecutor(Executor):
             stack.enter_context(handle)
             # subscriptions carry their newest_only mark, read once here rather than per message
             maps[kind][handle.pointer] = (
-                (entity, node, getattr(entity, "_flexlink_newest", False)) if kind == "subscription"
+                (entity, node, getattr(entity, "_flexlink_newest", False),
+                 intra.local(entity) if intra is not None else None) if kind == "subscription"
                 else (entity, node))
             ws_adds.append((f"add_{'guard_condition' if kind == 'guard' else kind}", handle))
             counts[kind] += 1
@@ -217,6 +244,8 @@ class LeanExecutor(Executor):
         """Wait at most ``timeout_sec`` (None: ``max_wait``; bounded by it) and run every ready callback."""
         try:
             with self._spin_lock:
+                if self.intra is not None:
+                    self.intra.owner = threading.get_ident()
                 self._spin_once(timeout_sec)
         except (ShutdownException, ConditionReachedException):
             pass
@@ -231,8 +260,16 @@ class LeanExecutor(Executor):
         if self._is_shutdown:
             raise ShutdownException()
         self._run_tasks()
+        intra = self.intra
+        if intra is not None and intra.ready and time.monotonic() < self._next_poll:
+            with self._work_tracker:  # a chain of local deliveries: no wait set until the next poll
+                intra.dispatch(self._guarded, LOCAL_BATCH)
+            self._run_tasks()
+            return
         ws = self._ws if not self._dirty and self._ws is not None else self._build()
         wait = self.max_wait if timeout_sec is None or timeout_sec < 0 else min(timeout_sec, self.max_wait)
+        if intra is not None and intra.ready:
+            wait = 0.0
         handle = ws.handle
         handle.clear_entities()
         try:
@@ -250,7 +287,10 @@ class LeanExecutor(Executor):
             raise ExternalShutdownException()
         with self._work_tracker:
             self._dispatch(ws)
+            if intra is not None:
+                intra.dispatch(self._guarded, LOCAL_BATCH)
             now = time.monotonic()
+            self._next_poll = now + DDS_POLL
             if ws.events is not None and now >= self._next_event_poll:
                 self._next_event_poll = now + EVENT_POLL
                 self._poll_events(ws)
@@ -290,22 +330,22 @@ class LeanExecutor(Executor):
                 timer.handle.call_timer()
                 self._guarded(node, "timer", timer.callback)
         for pointer in handle.get_ready_entities("subscription"):
-            sub, node, newest = ws.subscriptions[pointer]
+            sub, node, newest, local = ws.subscriptions[pointer]
             if not self._live(sub, node, "subscriptions"):
                 continue
             # one message per wake, as rclpy's executors: a subscription with more queued is ready again
             # at once, and a second take would mostly find nothing (a failed take costs half a good one);
             # a newest_only subscription takes until the queue is empty and keeps the last
-            taken = sub.handle.take_message(sub.msg_type, sub.raw)
+            taken = self._take(sub, local)
             if taken is None:
                 continue
             if newest:
                 skipped = 0
-                while (newer := sub.handle.take_message(sub.msg_type, sub.raw)) is not None:
+                while (newer := self._take(sub, local)) is not None:
                     taken = newer
                     skipped += 1
                 if skipped:
-                    self.skipped += skipped
+                    self._skipped += skipped
                     sub._flexlink_superseded += skipped
             if sub._callback_type is Subscription.CallbackType.MessageOnly:
                 self._guarded(node, "subscription", sub.callback, taken[0])
@@ -337,6 +377,13 @@ class LeanExecutor(Executor):
                 continue  # the request was cancelled
             future._set_executor(self)
             future.set_result(response)
+
+    def _take(self, sub: Subscription, local: LocalSubscription | None) -> tuple | None:
+        """The next message from DDS, past the copies of local publishers' messages (delivered already)."""
+        while (taken := sub.handle.take_message(sub.msg_type, sub.raw)) is not None:
+            if local is None or not local.echoes or not self.intra.is_echo(local, taken[1]):  # type: ignore[union-attr]
+                return taken
+        return None
 
     def _guarded(self, node: Node | None, entity: str, callback, *args):
         """Call ``callback``; a coroutine runs as a Task; an exception ends the spin naming the node."""
