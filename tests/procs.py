@@ -4,7 +4,6 @@ instead of sleeping. Shared by tests/nodes and tests/ros (pytest's pythonpath in
 from __future__ import annotations
 
 import os
-import queue
 import signal
 import subprocess
 import threading
@@ -21,26 +20,35 @@ class Proc:
         self.popen = subprocess.Popen(argv, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                                       text=True, start_new_session=True)
         self.lines: list[str] = []
-        self._queue: queue.Queue[str] = queue.Queue()
+        self._printed = threading.Condition()  # a line was printed or the output ended
+        self._done = False
         threading.Thread(target=self._pump, daemon=True).start()
 
     def _pump(self) -> None:
         assert self.popen.stdout is not None
         for line in self.popen.stdout:
-            self.lines.append(line)
-            self._queue.put(line)
+            with self._printed:
+                self.lines.append(line)
+                self._printed.notify_all()
+        with self._printed:
+            self._done = True
+            self._printed.notify_all()
 
     def wait_for_line(self, text: str, timeout: float = TIMEOUT_S) -> str:
+        """The first line the process printed, at any time so far, that contains ``text``: lines printed
+        in another order than a test waits for them are all found (the process's threads decide it)."""
         end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            try:
-                line = self._queue.get(timeout=0.2)
-            except queue.Empty:
-                if self.popen.poll() is not None and self._queue.empty():
+        seen = 0
+        with self._printed:
+            while True:
+                for line in self.lines[seen:]:
+                    if text in line:
+                        return line
+                seen = len(self.lines)
+                left = end - time.monotonic()
+                if self._done or left <= 0:
                     break
-                continue
-            if text in line:
-                return line
+                self._printed.wait(left)
         raise AssertionError(f"{text!r} not printed within {timeout} s; output:\n{''.join(self.lines)}")
 
     def stop(self, timeout: float = 10.0) -> int:

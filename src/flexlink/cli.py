@@ -27,6 +27,8 @@ from flexlink.proc import install_signal_handlers
 from flexlink.progress import StatusLine, Ticker, eta_text
 from flexlink.ros.launcher import LAYOUTS
 
+PROGRESS_TOPIC = "/joint_states"  # the tapped stream a lockstep launch's progress line reads
+
 
 def parse_assignments(items: Sequence[str]) -> dict[str, Any]:
     """NAME=VALUE words -> dict; values are numbers where they parse as numbers, otherwise strings."""
@@ -213,25 +215,33 @@ def cmd_launch(args: argparse.Namespace) -> int:
         topics = {**plant_topics(simulated), **SYSTEM_TOPICS}
         recorder = Recorder(args.record, topics, compress=args.compress, gate=True)
     extra, env, tap = {}, {}, None
+    status = StatusLine("launch")
+    # the progress line's simulated time: the newest joint_states stamp in the tap (no DDS reader racing
+    # a short run's discovery; one showed only "waiting for the graph" to its end)
+    lockstep = mode == "lockstep" and any(n.name == graph.plant and n.package == "flexlink_sim"
+                                          for n in graph.nodes)
+    tapped = {}
     if args.view:  # a process of its own, niced: it yields the CPU to the loop (flexlink view)
         from flexlink.bag import GRAPH_TOPICS
         from flexlink.ros.tap import tapped_topics
-        from flexlink.tap import TAP_ENV, create
 
         extra["view"] = [sys.executable, "-m", "flexlink", "view", "--host", args.view_host,
                          "--port", str(args.view_port), "--magnification", repr(args.magnification),
                          "--plant", graph.plant]
         # the loop topics reach the view through shared memory: a DDS reader would cost the loop each sample
-        tap = create(tapped_topics(GRAPH_TOPICS))
+        tapped = tapped_topics(GRAPH_TOPICS)
+    if status.active and lockstep:
+        tapped.setdefault(PROGRESS_TOPIC, "sensor_msgs/msg/JointState")
+    if tapped:
+        from flexlink.tap import TAP_ENV, create
+
+        tap = create(tapped)
         env[TAP_ENV] = str(tap)
-    status = StatusLine("launch")
     ticker = None
     try:
         observers = int(monitor is not None) + int(recorder is not None)
         only = [n for n in (args.only or "").split(",") if n]
-        # before the nodes: its /clock reader is discovered while they start (a 2 s run had ended before)
-        ticker = _launch_progress(status, args.duration, simulated=any(
-            n.name == graph.plant and n.package == "flexlink_sim" for n in graph.nodes))
+        ticker = _launch_progress(status, args.duration, tap if lockstep else None)
         with Launch(graph, mode, args.duration, observers=observers, layout=args.layout, only=only,
                     extra=extra, env=env, out=status.wrap(sys.stdout)) as launch:
             result = launch.wait(timeout=args.timeout)
@@ -278,28 +288,31 @@ def cmd_launch(args: argparse.Namespace) -> int:
             ticker.stop()
 
 
-def _launch_progress(status: StatusLine, duration: float | None, simulated: bool) -> Ticker:
-    """On a terminal: simulated time (from /clock) or wall time, real-time factor and ETA of the run."""
+def _launch_progress(status: StatusLine, duration: float | None, tap: Path | None) -> Ticker:
+    """On a terminal: simulated time (a lockstep run: the newest state's stamp in the launch's ``tap``) or
+    wall time, real-time factor and ETA of the run."""
     if not status.active:
         return Ticker(status, None)
-    from flexlink.ros.observer import ClockWatch
-
-    clock = ClockWatch() if simulated else None
     start = time.monotonic()
-    first: list[tuple[float, float]] = []  # (wall, sim) time of the first /clock tick seen
+    if tap is None:
+        return Ticker(status, lambda: "wall time " + eta_text(time.monotonic() - start, duration, 1.0))
+    from flexlink.tap import Tap
+
+    reader = Tap(tap)
+    states = reader.streams[PROGRESS_TOPIC]
+    first: list[tuple[float, float]] = []  # (wall, sim) time of the first state seen
 
     def tick() -> str:
         now = time.monotonic()
-        if clock is None:
-            return "wall time " + eta_text(now - start, duration, 1.0)
-        t = clock.latest()
-        if t is None:
+        newest = states.newest()
+        if newest is None:
             return "waiting for the graph to connect"
+        t = newest.stamp_ns * 1e-9
         first[:] = first or [(now, t)]
         rate = (t - first[0][1]) / (now - first[0][0]) if now > first[0][0] else None
         return "sim time " + eta_text(t, duration, rate)
 
-    return Ticker(status, tick, on_stop=clock.stop if clock is not None else None)
+    return Ticker(status, tick, on_stop=reader.close)
 
 
 def _close_recording(recorder: Any) -> None:

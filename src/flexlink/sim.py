@@ -196,15 +196,15 @@ def simulate(config: RunConfig, progress: Callable[[float], None] | None = None)
             plant.set_payload(Mc=sim["payload_Mc"])
             if observer is not None:  # computed torque knows the model, as its hub_dynamics does
                 observer = observer.for_model(plant.model)
-        x = plant.x
-        q = x[:n].copy()
-        q[0] = hub_measurement(float(x[0]), noise[k], counts)
-        e = eso.update(float(q[0]), u_prev)
+        x = plant.x.tolist()  # floats: numpy scalars in the law's arithmetic cost more than the law
+        q = x[:n]
+        q[0] = hub_measurement(x[0], noise[k], counts)
+        e = eso.update(q[0], u_prev)
         r = traj.sample(k * h)
         if observer is None:
             out = law.compute(r, e, q, x[n:])
         else:
-            out = law.compute(r, e, *observer.update(float(q[0]), u_prev))
+            out = law.compute(r, e, *observer.update(q[0], u_prev))
         plant.advance(out.tau, disturbance[k])
         states.append(x)
         refs.append(r)

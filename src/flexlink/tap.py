@@ -167,6 +167,17 @@ class Stream:
         """True if the writer found its messages too wide to tap."""
         return self._status()[0] == NOT_TAPPABLE
 
+    def newest(self) -> Record | None:
+        """The newest record, without moving this reader on (None before the first, or if the writer is
+        overwriting it as we look)."""
+        head = self._read_head()
+        if head == 0 or (self._record is None and self.template() is None):
+            return None
+        assert self._record is not None
+        first, stamp, wall, *values, last = self._record.unpack_from(
+            self._buf, self._ring + ((head - 1) % CAPACITY) * _SLOT)
+        return Record(stamp, wall, tuple(values)) if first == last == head - 1 else None
+
     def read(self) -> list[Record]:
         """The records written since the last read (at most the last ``capacity``; older ones count as
         :attr:`lost`); empty until the stream has a template."""

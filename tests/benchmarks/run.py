@@ -8,10 +8,12 @@ from __future__ import annotations
 import json
 import math
 import os
+import statistics
 import subprocess
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # tests/: the shared graph-run helper
@@ -84,21 +86,58 @@ def bench_step_cost() -> None:
     )
 
 
-def lockstep_factor(layout: str) -> tuple[float, dict, dict]:
-    run = Run("sim_robust_adrc", "--mode", "lockstep", "--duration", "20", "--layout", layout)
+def calibration_s() -> float:
+    """Wall time [s] of a fixed pure-Python loop (1e7 additions), printed next to absolute figures: these
+    machines' speed swings two- to fourfold within hours."""
+    start = time.perf_counter()
+    total = 0
+    for k in range(10_000_000):
+        total += k
+    return time.perf_counter() - start
+
+
+@contextmanager
+def busy_core(core: int = 0) -> Iterator[None]:
+    """A competing busy process pinned to ``core`` at normal priority: a slow hour on a shared machine."""
+    busy = subprocess.Popen(["taskset", "-c", str(core), sys.executable, "-c", "while True: pass"])
+    try:
+        yield
+    finally:
+        busy.kill()
+        busy.wait()
+
+
+def lockstep_factor(layout: str, intra: bool = True) -> tuple[float, dict, dict]:
+    env = {**os.environ, "FLEXLINK_INTRA": "1" if intra else "0"}
+    run = Run("sim_robust_adrc", "--mode", "lockstep", "--duration", "20", "--layout", layout, env=env)
     code = run.wait("loop closed: time starts")
     summary = run.summary("plant")
     return summary["realtime_factor"] if code == 0 else 0.0, summary, run.cpu_ms_per_s
 
 
-def bench_lockstep() -> None:
-    factor, summary, cpu = lockstep_factor("graph")
-    baseline, _, cpu_processes = lockstep_factor("processes")
-    emit("lockstep_realtime_factor", factor, "sim s / wall s", goal=">= 2.5 (shipped layout)",
-         layout="one container (plant, eso, controller, trajectory)",
-         latency_ms_p50=summary["latency_ms_p50"],
-         cpu_ms_per_s=cpu, baseline=baseline, baseline_layout="one process per node",
-         baseline_goal=">= 1.5", baseline_cpu_ms_per_s=cpu_processes)
+def bench_lockstep(pairs: int = 3) -> None:
+    """The shipped layout (one container, intra-process delivery) against the same container over DDS and
+    one process per node, alternated in rounds; medians, with the calibration of each round; then one
+    round with a busy process on one core."""
+    cases = {"intra": ("graph", True), "dds": ("graph", False), "processes": ("processes", True)}
+    factors: dict[str, list[float]] = {k: [] for k in cases}
+    cpu: dict[str, dict] = {}
+    calibrations = []
+    for _ in range(pairs):
+        calibrations.append(calibration_s())
+        for name, (layout, intra) in cases.items():
+            factor, _, cpu[name] = lockstep_factor(layout, intra)
+            factors[name].append(factor)
+    with busy_core():
+        contended, _, _ = lockstep_factor("graph")
+        contended_dds, _, _ = lockstep_factor("graph", intra=False)
+    med = {k: statistics.median(v) for k, v in factors.items()}
+    emit("lockstep_realtime_factor", med["intra"], "sim s / wall s", goal=">= 15 (shipped layout)",
+         layout="one container (plant, eso, controller, trajectory), intra-process", runs=factors["intra"],
+         cpu_ms_per_s=cpu["intra"], baseline=med["dds"], baseline_layout="the same container over DDS",
+         baseline_runs=factors["dds"], ratio=med["intra"] / med["dds"] if med["dds"] else None,
+         processes=med["processes"], processes_runs=factors["processes"],
+         busy_core=contended, busy_core_dds=contended_dds, calibration_s=calibrations)
 
 
 def dds_hops_p99(samples: int = 5000) -> float:

@@ -6,6 +6,7 @@ import os
 import re
 import signal
 import subprocess
+import time
 from pathlib import Path
 
 import numpy as np
@@ -81,14 +82,21 @@ def test_launch_record_counts_and_reports_no_loss(ros_env, tmp_path):
 def test_recorder_killed_with_sigkill_leaves_the_complete_chunks_readable(ros_env, tmp_path):
     bag = tmp_path / "killed"
     rec = Proc([flexlink_path(), "bag", "record", "--all", "-o", str(bag)], ros_env)
+    run = None
     try:
         rec.wait_for_line("recording", timeout=60)
-        # 5 s of samples are about 2.7 MiB: at least two of rosbags' 1 MiB MCAP chunks are complete
-        done = flexlink("launch", "sim_robust_adrc", "--duration", "5", env=ros_env, timeout=600)
-        assert done.returncode == 0, done.stderr
+        run = Proc([flexlink_path(), "launch", "sim_robust_adrc", "--duration", "3600"], ros_env)
+        # killed once the recorder has written at least two of rosbags' 1 MiB MCAP chunks (a fixed run
+        # length ended, on a fast day, before the recorder had discovered the topics)
+        end = time.monotonic() + 300
+        while sum(f.stat().st_size for f in bag.glob("*.mcap")) < 2.5 * 2**20:
+            assert time.monotonic() < end and run.popen.poll() is None, "".join(run.lines[-20:])
+            time.sleep(0.05)
     finally:
         os.killpg(rec.popen.pid, signal.SIGKILL)
         rec.popen.wait(timeout=10)
+        if run is not None:
+            run.stop(timeout=60)
     assert not (bag / "metadata.yaml").exists()
     info = flexlink("bag", "info", str(bag), env=ros_env)
     assert info.returncode == 0, info.stderr

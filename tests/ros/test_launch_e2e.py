@@ -41,14 +41,19 @@ def test_lockstep_launch_tracks_and_matches_the_batch_simulation(ros_env):
     assert "sim time" not in done.stderr and "\033[K" not in done.stdout + done.stderr
 
 
-def in_a_terminal(argv: list[str], env: dict[str, str], timeout: float = 300.0) -> tuple[int, str]:
-    """Run ``argv`` with a pseudo-terminal as its stdin, stdout and stderr: (exit code, all it wrote)."""
+def in_a_terminal(argv: list[str], env: dict[str, str], timeout: float = 300.0,
+                  interrupt_on: str | None = None) -> tuple[int, str]:
+    """Run ``argv`` with a pseudo-terminal as its stdin, stdout and stderr: (exit code, all it wrote).
+    ``interrupt_on``: a pattern; once the output holds it, SIGINT, as Ctrl-C in that terminal."""
     main, child = pty.openpty()
     proc = subprocess.Popen(argv, stdin=child, stdout=child, stderr=child, env=env, start_new_session=True)
     os.close(child)
     out = b""
     end = time.monotonic() + timeout
     while time.monotonic() < end:
+        if interrupt_on is not None and re.search(interrupt_on, out.decode(errors="replace")):
+            os.killpg(proc.pid, signal.SIGINT)
+            interrupt_on = None
         ready, _, _ = select.select([main], [], [], end - time.monotonic())
         if not ready:
             break
@@ -64,14 +69,16 @@ def in_a_terminal(argv: list[str], env: dict[str, str], timeout: float = 300.0) 
 
 
 def test_on_a_terminal_a_launch_shows_sim_time_rate_and_eta_without_garbling_the_log(ros_env):
-    # 5 s: a run that ends before the status line's /clock reader is discovered shows only "waiting" (a fast
-    # day's 2 s run did)
-    code, out = in_a_terminal([flexlink_path(), "launch", "sim_robust_adrc", "--duration", "5"], ros_env)
-    assert code == 0, out
-    assert re.search(r"launch: sim time \d\.\d/5 s, \d+\.\d\dx real time, ETA \d+ s", out), out[-2000:]
+    # the progress reads the plant's states from the launch's tap: no discovery to wait for, so a run of any
+    # length shows them; this one is interrupted once the line has shown them (the machine's speed decides
+    # only when)
+    status = r"launch: sim time \d+\.\d/3600 s, \d+\.\d\dx real time, ETA \d+ s"
+    code, out = in_a_terminal([flexlink_path(), "launch", "sim_robust_adrc", "--duration", "3600"], ros_env,
+                              interrupt_on=status)
+    assert code == 130, out[-2000:]
+    assert re.search(status, out), out[-2000:]
     # every log line arrives whole: the status is erased before it, never inside it
-    summary = re.search(r"\[plant\]: run summary (\{[^\r\n]*\})\r?\n", out)
-    assert summary and json.loads(summary.group(1))["steps"] == 5000
+    assert "[plant]: loop closed: time starts" in out and "flexlink launch: interrupted, nodes stopped" in out
     assert not re.search(r"[^\n]\r\033\[K\r?\n", out), "a line was erased before its end"
 
 

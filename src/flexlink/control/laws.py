@@ -9,6 +9,7 @@ inside a ROS callback. Signs: e = x1_hat - q_rd, de = x2_hat - dq_rd (the paper'
 from __future__ import annotations
 
 import math
+import operator
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, ClassVar, Protocol
@@ -62,8 +63,8 @@ class ModalDamping:
         if q is None or dq is None or len(q) != n or len(dq) != n:
             raise ControlError(f"{law}: kf > 0 needs q and dq with {n} coordinates (hub and "
                                f"{n - 1} modes), got {None if q is None else len(q)}")
-        mq = sum(c * v for c, v in zip(self.m, q[1:], strict=True))
-        mdq = sum(c * v for c, v in zip(self.m, dq[1:], strict=True))
+        mq = sum(map(operator.mul, self.m, q[1:]))  # the lengths are checked above
+        mdq = sum(map(operator.mul, self.m, dq[1:]))
         if not math.isfinite(mq + mdq):
             raise ControlError(f"{law}: non-finite modal coordinates q_f={list(q[1:])}, dq_f={list(dq[1:])}")
         return self.kf * mq, self.kf * mdq

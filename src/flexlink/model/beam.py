@@ -32,6 +32,7 @@ are orthogonal with respect to the full mass operator (beam + payload) and the b
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cache
 
 import numpy as np
 from numpy.typing import NDArray
@@ -162,7 +163,7 @@ class ModalIntegrals:
 
     @classmethod
     def of(cls, phi: ShapeFunctions) -> ModalIntegrals:
-        nodes, weights = np.polynomial.legendre.leggauss(QUADRATURE_NODES)
+        nodes, weights = _gauss_legendre()
         L = phi.L
         x = 0.5 * L * (nodes + 1.0)
         w = 0.5 * L * weights
@@ -177,3 +178,13 @@ class ModalIntegrals:
             phi_L=tip0,
             dphi_L=tip1,
         )
+
+
+@cache
+def _gauss_legendre() -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Gauss-Legendre nodes and weights on [-1, 1], computed once (an eigenvalue problem of 96: 17 ms, most
+    of the set-up of a model, which every payload change and batch run builds)."""
+    nodes, weights = np.polynomial.legendre.leggauss(QUADRATURE_NODES)
+    nodes.flags.writeable = weights.flags.writeable = False
+    return nodes, weights
+

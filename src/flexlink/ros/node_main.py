@@ -41,6 +41,9 @@ FLUSH_TIMEOUT = 5.0
 # ... unless the launcher died: its nodes end within a second of it (issue 10), their subscribers dying too
 ORPHAN_FLUSH_TIMEOUT = 0.5
 SIGNAL_POLL = 0.05  # s: the longest a signal waits for the spin loop when the node is idle
+# FLEXLINK_INTRA=0: every message over DDS, also between the nodes of one process (flexlink.ros.intra), to
+# compare the two paths or to rule the local one out
+INTRA_ENV = "FLEXLINK_INTRA"
 
 
 def flush_publishers(node: Node, timeout: float = FLUSH_TIMEOUT) -> bool:
@@ -97,7 +100,7 @@ def run_nodes(node_factories: Sequence[Callable[[], Node]], args: Sequence[str] 
     install_signal_handlers()  # whatever was inherited (flexlink.proc)
     die_with_parent()  # started by the launcher: end with it, however it died
     nodes: list[Node] = []
-    executor = LeanExecutor(max_wait=SIGNAL_POLL)
+    executor = LeanExecutor(max_wait=SIGNAL_POLL, intra_process=os.environ.get(INTRA_ENV, "1") != "0")
     code = 0
     try:
         for factory in node_factories:

@@ -16,9 +16,7 @@ from collections.abc import Callable, Iterable
 import rclpy
 from rclpy.context import Context
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.subscription import Subscription
-from rosgraph_msgs.msg import Clock
 
 from flexlink.ros.executor import LeanExecutor
 
@@ -54,26 +52,7 @@ class ObserverNode:
     def stop(self) -> None:
         """Stop spinning and release the node and its context."""
         self._executor.shutdown()
-        if self._thread.is_alive():  # (a ClockWatch never starts it: it spins when asked)
+        if self._thread.is_alive():
             self._thread.join(timeout=5.0)
         self.node.destroy_node()
         self._context.try_shutdown()
-
-
-class ClockWatch(ObserverNode):
-    """The newest /clock time, for a progress line: a depth-1 best-effort subscription spun only when
-    :meth:`latest` is asked (twice a second), so it takes one message per look, not one per sample."""
-
-    def __init__(self, namespace: str = "") -> None:
-        super().__init__("flexlink_progress", namespace)
-        self._t: float | None = None
-        qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
-        self.node.create_subscription(Clock, "/clock", self._on_clock, qos)
-
-    def _on_clock(self, msg: Clock) -> None:
-        self._t = msg.clock.sec + msg.clock.nanosec * 1e-9
-
-    def latest(self) -> float | None:
-        """Simulated time [s] of the newest /clock message so far, None before the first."""
-        self._executor.spin_once(timeout_sec=0.0)
-        return self._t
