@@ -203,45 +203,45 @@ def cmd_launch(args: argparse.Namespace) -> int:
     graph = load_graph(args.graph)
     mode = args.mode or graph.modes[0]
     monitor = recorder = None
-    if args.metrics:
-        from flexlink.ros.monitor import RunMonitor
-
-        monitor = RunMonitor()  # subscribes before the nodes start, so the plant sees it when it waits
-    if args.record is not None:
-        from flexlink.bag import SYSTEM_TOPICS, plant_topics
-        from flexlink.ros.recorder import Recorder
-
-        simulated = any(n.name == graph.plant and n.package == "flexlink_sim" for n in graph.nodes)
-        topics = {**plant_topics(simulated), **SYSTEM_TOPICS}
-        recorder = Recorder(args.record, topics, compress=args.compress, gate=True)
     extra, env, tap = {}, {}, None
     status = StatusLine("launch")
-    # the progress line's simulated time: the newest joint_states stamp in the tap (no DDS reader racing
-    # a short run's discovery; one showed only "waiting for the graph" to its end)
-    lockstep = mode == "lockstep" and any(n.name == graph.plant and n.package == "flexlink_sim"
-                                          for n in graph.nodes)
-    tapped = {}
-    if args.view:  # a process of its own, niced: it yields the CPU to the loop (flexlink view)
-        from flexlink.bag import GRAPH_TOPICS
-        from flexlink.ros.tap import tapped_topics
+    simulated = any(n.name == graph.plant and n.package == "flexlink_sim" for n in graph.nodes)
+    # the per-sample topics its observers read reach them through shared memory (flexlink.tap): a DDS
+    # reader in another process would cost the loop a delivery each sample; the progress line's simulated
+    # time is the newest joint_states stamp there (no DDS reader that a short run ends before discovering)
+    tapped: dict[str, str] = {}
+    if args.record is not None or args.view:
+        from flexlink.bag import GRAPH_TOPICS, plant_topics
+        from flexlink.ros.tap import RECORDED_ROLES, TAPPED_ROLES, tapped_topics
 
-        extra["view"] = [sys.executable, "-m", "flexlink", "view", "--host", args.view_host,
-                         "--port", str(args.view_port), "--magnification", repr(args.magnification),
-                         "--plant", graph.plant]
-        # the loop topics reach the view through shared memory: a DDS reader would cost the loop each sample
-        tapped = tapped_topics(GRAPH_TOPICS)
-    if status.active and lockstep:
+        tapped = tapped_topics(plant_topics(simulated) if args.record is not None else GRAPH_TOPICS,
+                               RECORDED_ROLES if args.record is not None else TAPPED_ROLES)
+    if status.active and mode == "lockstep" and simulated:
         tapped.setdefault(PROGRESS_TOPIC, "sensor_msgs/msg/JointState")
     if tapped:
         from flexlink.tap import TAP_ENV, create
 
         tap = create(tapped)
         env[TAP_ENV] = str(tap)
+    if args.metrics:
+        from flexlink.ros.monitor import RunMonitor
+
+        monitor = RunMonitor()  # subscribes before the nodes start, so the plant sees it when it waits
+    if args.record is not None:
+        from flexlink.bag import SYSTEM_TOPICS
+        from flexlink.ros.recorder import Recorder
+
+        topics = {**plant_topics(simulated), **SYSTEM_TOPICS}
+        recorder = Recorder(args.record, topics, compress=args.compress, gate=True, tap=tap)
+    if args.view:  # a process of its own, niced: it yields the CPU to the loop (flexlink view)
+        extra["view"] = [sys.executable, "-m", "flexlink", "view", "--host", args.view_host,
+                         "--port", str(args.view_port), "--magnification", repr(args.magnification),
+                         "--plant", graph.plant]
     ticker = None
     try:
-        observers = int(monitor is not None) + int(recorder is not None)
+        observers = int(monitor is not None) + int(recorder is not None and recorder.counts_on_dds)
         only = [n for n in (args.only or "").split(",") if n]
-        ticker = _launch_progress(status, args.duration, tap if lockstep else None)
+        ticker = _launch_progress(status, args.duration, tap if mode == "lockstep" and simulated else None)
         with Launch(graph, mode, args.duration, observers=observers, layout=args.layout, only=only,
                     extra=extra, env=env, out=status.wrap(sys.stdout)) as launch:
             result = launch.wait(timeout=args.timeout)

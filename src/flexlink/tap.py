@@ -5,9 +5,12 @@ on the 2-core machine this was measured on, README "Benchmarks"), inside the 1 k
 0.26 of the deadlines that way (issue 12). The tap costs the loop a record written into a memory-mapped file
 (a few microseconds) and wakes nobody: the view polls it at its own pace, in its own process.
 
-One file holds a ring per tapped topic. A stream carries, once, a *template* (the first message, serialized:
-what does not change from sample to sample, such as joint names) and then one fixed-width record per
-sample: its stamp, the writer's wall-clock time and the message's numeric values. Each stream has one
+One file holds a ring per tapped topic. A stream carries a *template* (a message, serialized: what does not
+change from sample to sample, such as joint names or a law's name) and one fixed-width record per sample:
+its stamp, the writer's wall-clock time, the template it goes with and the message's numeric values. When
+what the template holds changes (a law switched, a fault latched), the writer gives the stream a new one,
+of the next *generation*; the last TEMPLATE_SLOTS generations are kept, so a reader that fell behind by more
+template changes than that counts those records lost. Each stream has one
 writer (the process whose node publishes the topic). A record is written between two copies of its index
 and read back only if both match, so a record the writer is overwriting (a reader more than ``capacity``
 samples behind) is counted lost, never returned torn. Readers start at the newest record.
@@ -31,19 +34,22 @@ from flexlink.errors import FlexlinkError
 
 TAP_ENV = "FLEXLINK_TAP"  # names the tap file to the processes of a launch
 PREFIX = "flexlink-tap-"  # a tap file's name: PREFIX, the creating process's pid, a random part
-MAGIC = b"FLXTAP1\0"
+MAGIC = b"FLXTAP2\0"
 CAPACITY = 8192  # records per stream: 8 s at 1 kHz (a SCHED_IDLE reader can be starved for seconds)
 MAX_VALUES = 32  # numeric values per record (a JointState of 3 joints has 9)
 TEMPLATE_MAX = 4096  # bytes of a stream's template
+TEMPLATE_SLOTS = 4  # template generations a stream keeps
 NAME_MAX = 128  # bytes of a topic's or type's name
 
 _FILE = struct.Struct("<8sIIII")  # magic, streams, capacity, max values, template max
 _NAMES = struct.Struct(f"<{NAME_MAX}s{NAME_MAX}s")  # topic, type (NUL-padded UTF-8)
-_STREAM = struct.Struct("<QiI")  # head (records written), status / width, template length
+_STREAM = struct.Struct("<QiI")  # head (records written), status / width, newest template generation
 _INDEX = struct.Struct("<q")
-_RECORD_HEAD = 3 * 8  # index, stamp, wall time
+_TEMPLATE = struct.Struct("<qI")  # a template slot's generation and length, then its bytes
+_TEMPLATE_SLOT = _TEMPLATE.size + TEMPLATE_MAX
+_RECORD_HEAD = 4 * 8  # index, stamp, wall time, template generation
 _SLOT = _RECORD_HEAD + 8 * MAX_VALUES + 8  # ... values, index again
-_BLOCK = _STREAM.size + TEMPLATE_MAX + CAPACITY * _SLOT  # one stream: header, template, ring
+_BLOCK = _STREAM.size + TEMPLATE_SLOTS * _TEMPLATE_SLOT + CAPACITY * _SLOT  # header, templates, ring
 _PAGE = 4096
 
 NOT_TAPPABLE = -1  # status: the writer's messages do not fit a record; the reader subscribes instead
@@ -58,6 +64,7 @@ class Record:
     stamp_ns: int  # the message's header stamp
     wall_ns: int  # when the writer published it (time.time_ns)
     values: tuple[float, ...]
+    generation: int = 1  # the template it goes with
 
 
 def _first_block(streams: int) -> int:
@@ -115,10 +122,12 @@ class Stream:
     def __init__(self, buf: mmap.mmap, offset: int, topic: str, msgtype: str) -> None:
         self.topic, self.msgtype = topic, msgtype
         self._buf, self._offset = buf, offset
-        self._ring = offset + _STREAM.size + TEMPLATE_MAX
+        self._templates = offset + _STREAM.size
+        self._ring = self._templates + TEMPLATE_SLOTS * _TEMPLATE_SLOT
         self._head = self._read_head()  # the writer's next index; a reader's next index
         self._record: struct.Struct | None = None
-        self.lost = 0  # records a reader found overwritten before it read them
+        self._generation = 0  # the writer's newest template
+        self.lost = 0  # records a reader found overwritten (or their template gone) before it read them
 
     def _read_head(self) -> int:
         return _STREAM.unpack_from(self._buf, self._offset)[0]
@@ -130,38 +139,64 @@ class Stream:
     # writer
 
     def begin(self, template: bytes, width: int) -> bool:
-        """Give the stream its template and record width (once, before the first :meth:`write`); False, and
-        the stream marked not tappable, if they do not fit."""
-        if width > MAX_VALUES or len(template) > TEMPLATE_MAX:
-            _STREAM.pack_into(self._buf, self._offset, self._head, NOT_TAPPABLE, 0)
+        """Give the stream its first template and its record width (once, before the first :meth:`write`);
+        False, and the stream marked not tappable, if they do not fit."""
+        if width > MAX_VALUES or not self.retemplate(template):
+            self.refuse()
             return False
-        start = self._offset + _STREAM.size
-        self._buf[start : start + len(template)] = template
-        _STREAM.pack_into(self._buf, self._offset, self._head, width, len(template))  # template first
-        self._record = struct.Struct(f"<qqq{width}dq")
+        self._record = struct.Struct(f"<qqqq{width}dq")
+        _STREAM.pack_into(self._buf, self._offset, self._head, width, self._generation)
         return True
 
+    def retemplate(self, template: bytes) -> bool:
+        """The template of the records written from now on (the next generation); False if it does not fit
+        (the caller stops tapping: :meth:`refuse`)."""
+        if len(template) > TEMPLATE_MAX:
+            return False
+        generation = self._generation + 1
+        at = self._templates + (generation % TEMPLATE_SLOTS) * _TEMPLATE_SLOT
+        _TEMPLATE.pack_into(self._buf, at, -1, 0)  # a reader meanwhile finds the slot in change
+        self._buf[at + _TEMPLATE.size : at + _TEMPLATE.size + len(template)] = template
+        _TEMPLATE.pack_into(self._buf, at, generation, len(template))
+        self._generation = generation
+        if self._record is not None:
+            status = _STREAM.unpack_from(self._buf, self._offset)[1]
+            _STREAM.pack_into(self._buf, self._offset, self._head, status, generation)
+        return True
+
+    def refuse(self) -> None:
+        """Mark the stream not tappable: its readers subscribe to the topic instead."""
+        _STREAM.pack_into(self._buf, self._offset, self._head, NOT_TAPPABLE, 0)
+        self._record = None
+
     def write(self, stamp_ns: int, wall_ns: int, values: Sequence[float]) -> None:
-        """Append one sample published at ``wall_ns`` (``values`` of the width given to :meth:`begin`)."""
+        """Append one sample published at ``wall_ns`` (``values`` of the width given to :meth:`begin`),
+        with the newest template."""
         if self._record is None:
             raise TapError(f"tap stream {self.topic}: write before begin")
         i = self._head
         at = self._ring + (i % CAPACITY) * _SLOT
-        self._record.pack_into(self._buf, at, i, stamp_ns, wall_ns, *values, i)
+        self._record.pack_into(self._buf, at, i, stamp_ns, wall_ns, self._generation, *values, i)
         self._head = i + 1
         _INDEX.pack_into(self._buf, self._offset, i + 1)  # published after the record is whole
 
     # reader
 
-    def template(self) -> bytes | None:
-        """The writer's template; None before it has one (or if the stream is :meth:`refused`)."""
-        status, length = self._status()
+    def template(self, generation: int | None = None) -> bytes | None:
+        """The writer's template of ``generation`` (default: its newest); None before it has one, once a
+        newer generation took its slot, or if the stream is :meth:`refused`."""
+        status, newest = self._status()
         if status <= 0:
             return None
         if self._record is None:
-            self._record = struct.Struct(f"<qqq{status}dq")
-        start = self._offset + _STREAM.size
-        return bytes(self._buf[start : start + length])
+            self._record = struct.Struct(f"<qqqq{status}dq")
+        generation = newest if generation is None else generation
+        at = self._templates + (generation % TEMPLATE_SLOTS) * _TEMPLATE_SLOT
+        held, length = _TEMPLATE.unpack_from(self._buf, at)
+        if held != generation:
+            return None
+        template = bytes(self._buf[at + _TEMPLATE.size : at + _TEMPLATE.size + length])
+        return template if _TEMPLATE.unpack_from(self._buf, at)[0] == generation else None
 
     def refused(self) -> bool:
         """True if the writer found its messages too wide to tap."""
@@ -174,9 +209,9 @@ class Stream:
         if head == 0 or (self._record is None and self.template() is None):
             return None
         assert self._record is not None
-        first, stamp, wall, *values, last = self._record.unpack_from(
+        first, stamp, wall, generation, *values, last = self._record.unpack_from(
             self._buf, self._ring + ((head - 1) % CAPACITY) * _SLOT)
-        return Record(stamp, wall, tuple(values)) if first == last == head - 1 else None
+        return Record(stamp, wall, tuple(values), generation) if first == last == head - 1 else None
 
     def read(self) -> list[Record]:
         """The records written since the last read (at most the last ``capacity``; older ones count as
@@ -190,9 +225,9 @@ class Stream:
         out = []
         for i in range(start, head):
             at = self._ring + (i % CAPACITY) * _SLOT
-            first, stamp, wall, *values, last = self._record.unpack_from(self._buf, at)
+            first, stamp, wall, generation, *values, last = self._record.unpack_from(self._buf, at)
             if first == last == i:
-                out.append(Record(stamp, wall, tuple(values)))
+                out.append(Record(stamp, wall, tuple(values), generation))
             else:  # overwritten while we read it: the writer lapped us
                 self.lost += 1
         self._head = head

@@ -140,26 +140,6 @@ def bench_lockstep(pairs: int = 3) -> None:
          busy_core=contended, busy_core_dds=contended_dds, calibration_s=calibrations)
 
 
-def dds_hops_p99(samples: int = 5000) -> float:
-    """p99 [ms] of three raw DDS hops between two rclpy processes (tests/benchmarks/dds_hops.py)."""
-    script = str(Path(__file__).with_name("dds_hops.py"))
-    echo = subprocess.Popen(
-        [sys.executable, script, "echo"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
-    )
-    try:
-        done = subprocess.run(
-            [sys.executable, script, "ping", str(samples)],
-            capture_output=True,
-            text=True,
-            timeout=300,
-            check=True,
-        )
-    finally:
-        echo.terminate()
-        echo.wait(timeout=10)
-    return json.loads(done.stdout.strip().splitlines()[-1])["p99_ms"]
-
-
 def _bag_counts(bag: Path) -> tuple[dict[str, int], int | None]:
     """Messages per topic, and the joint_states the plant says it published (its summary in the bag)."""
     from flexlink.bag import open_reader, typestore
@@ -177,40 +157,67 @@ def _bag_counts(bag: Path) -> tuple[dict[str, int], int | None]:
     return counts, published
 
 
-def bench_realtime() -> None:
-    """60 s realtime run of the shipped graph with the recorder on: deadlines, latency, recorder loss, CPU;
-    then the same without the recorder (what the recorder costs)."""
+def _rate(summary: dict) -> float:
+    return 1.0 - summary["deadline_misses"] / max(summary["steps"], 1)
+
+
+def _recorded(seconds: float, view: bool) -> dict:
+    """A recorded realtime run of the shipped graph (with ``view``: `--view` and a Foxglove client watching
+    WATCHED): the plant's summary, the CPU of every process of the launch [ms/s] and the recorder's loss."""
     import tempfile
 
     with tempfile.TemporaryDirectory() as tmp:
         bag = Path(tmp) / "realtime"
-        run = Run("sim_robust_adrc", "--mode", "realtime", "--duration", "60", "--record", str(bag))
-        code = run.wait("loop closed: time starts")
-        summary = run.summary("plant")
+        if view:
+            summary, _, cpu, _ = _watched_run(seconds, idle_client=False, extra=("--record", str(bag)))
+        else:
+            run = Run("sim_robust_adrc", "--mode", "realtime", "--duration", str(seconds), "--record",
+                      str(bag))
+            run.wait("loop closed: time starts")
+            summary, cpu = run.summary("plant"), run.cpu_ms_per_s
         counts, published = _bag_counts(bag)
-    periods = summary["steps"]
-    emit("realtime_deadline_hit_rate", 1.0 - summary["deadline_misses"] / periods, "fraction",
-         goal=">= 0.999 (recorder on)", periods=periods, misses=summary["deadline_misses"],
-         overruns=summary["overruns"], completed=code == 0, latency_ms_p50=summary["latency_ms_p50"],
-         latency_ms_p99=summary["latency_ms_p99"], latency_ms_max=summary["latency_ms_max"],
-         latency_goal="p99 <= 1.0 ms, max <= 5 ms", cpu_ms_per_s=run.cpu_ms_per_s)
-    emit("recorder_lost_messages", (published or 0) - counts.get("/joint_states", 0), "messages", goal="0",
-         topic="/joint_states", published=published, recorded=counts.get("/joint_states", 0))
-    quiet = Run("sim_robust_adrc", "--mode", "realtime", "--duration", "60")
-    quiet_code = quiet.wait("loop closed: time starts")
-    q = quiet.summary("plant")
-    emit("realtime_deadline_hit_rate_no_recorder", 1.0 - q["deadline_misses"] / q["steps"], "fraction",
-         misses=q["deadline_misses"], completed=quiet_code == 0, latency_ms_p99=q["latency_ms_p99"],
-         latency_ms_max=q["latency_ms_max"], cpu_ms_per_s=quiet.cpu_ms_per_s)
-    baseline = dds_hops_p99()
-    emit("loop_latency_p99_vs_dds", summary["latency_ms_p99"], "ms", baseline=baseline,
-         ratio=summary["latency_ms_p99"] / baseline, goal="ratio <= 1.5")
+    graph_cpu = sum(cpu.values())
+    return dict(rate=_rate(summary), summary=summary, cpu=cpu, graph_cpu=graph_cpu,
+                cpu_us_per_sample=graph_cpu * 1e3 / max(summary["steps"] / summary["wall_time"], 1.0),
+                lost=(published or 0) - counts.get("/joint_states", 0), published=published)
+
+
+def bench_realtime(seconds: float = 60.0, pairs: int = 2) -> None:
+    """The shipped graph in real time, recorded (the recorder reads the tap), with the live view and a
+    Foxglove client watching, alternated with the same recorded run without the view (what the view
+    costs); then the recorded run with a busy process on one core. Deadlines, latency, recorder loss, the
+    CPU of every process of the launch (the client's included) per second and per sample."""
+    watched, plain, calibrations = [], [], []
+    for _ in range(pairs):
+        calibrations.append(calibration_s())
+        plain.append(_recorded(seconds, view=False))
+        watched.append(_recorded(seconds, view=True))
+    with busy_core():
+        contended = _recorded(seconds, view=False)
+    best = sorted(watched, key=lambda r: r["rate"])[len(watched) // 2]  # the median run
+    s = best["summary"]
+    emit("realtime_deadline_hit_rate", best["rate"], "fraction",
+         goal=">= 0.999, p99 <= 0.5 ms, worst <= 3 ms, 0 lost, graph CPU (view, client too) <= 250 ms/s",
+         runs=[r["rate"] for r in watched], latency_ms_p50=s["latency_ms_p50"],
+         latency_ms_p99=s["latency_ms_p99"], latency_ms_max=s["latency_ms_max"],
+         recorder_lost=[r["lost"] for r in watched], graph_cpu_ms_per_s=round(best["graph_cpu"]),
+         cpu_us_per_sample=round(best["cpu_us_per_sample"], 1),
+         cpu_ms_per_s={k: round(v) for k, v in best["cpu"].items()}, calibration_s=calibrations)
+    emit("view_cost_deadline_hit_rate", statistics.median(r["rate"] for r in watched), "fraction",
+         baseline=statistics.median(r["rate"] for r in plain), goal="within 0.002 of the baseline",
+         difference=statistics.median(w["rate"] - p["rate"] for w, p in zip(watched, plain, strict=True)),
+         baseline_runs=[r["rate"] for r in plain], runs=[r["rate"] for r in watched])
+    emit("realtime_busy_core_deadline_hit_rate", contended["rate"], "fraction", goal=">= 0.995, completes",
+         latency_ms_p99=contended["summary"]["latency_ms_p99"], recorder_lost=contended["lost"],
+         completed=contended["summary"]["steps"] >= seconds / 1e-3 - 1,
+         graph_cpu_ms_per_s=round(contended["graph_cpu"]))
 
 
 WATCHED = ("/scene", "/joint_states", "/reference")  # a 3D panel and a plot of q_r against q_d
 
 
-def _watched_run(seconds: float, idle_client: bool) -> tuple[dict, dict[str, int], dict[str, float], int]:
+def _watched_run(seconds: float, idle_client: bool, extra: tuple[str, ...] = ()
+                 ) -> tuple[dict, dict[str, int], dict[str, float], int]:
     """A realtime run with `--view` and a Foxglove client subscribed to WATCHED for the whole run (its
     thread SCHED_IDLE with ``idle_client``): the plant's summary, the messages the client received per
     topic, the processes' CPU [ms/s] with the client's (this process's) as "client", and the tapped
@@ -221,7 +228,7 @@ def _watched_run(seconds: float, idle_client: bool) -> tuple[dict, dict[str, int
     from foxglove_client import Client
 
     run = Run("sim_robust_adrc", "--mode", "realtime", "--duration", str(seconds), "--view",
-              "--view-port", "0")
+              "--view-port", "0", *extra)
     assert run.popen.stdout is not None
     url = None
     for line in run.popen.stdout:

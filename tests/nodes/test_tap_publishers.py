@@ -54,12 +54,59 @@ def test_tapped_publishers_deliver_and_the_tap_gives_back_what_they_published(ro
         assert received.snapshot()[:n] == sent
         records = reader.poll("/joint_states")
         assert [reader.message("/joint_states", r) for r in records] == sent
-        assert [deserialize_message(reader.cdr("/joint_states", r), JointState) for r in records] == sent
+        assert [deserialize_message(d, JointState) for d in reader.cdrs("/joint_states", records)] == sent
         walls = [r.wall_ns for r in records]  # when each was published, not when its batch was written
         assert walls == sorted(walls) and len(set(walls)) > 1
         back = [reader.message("/reference", r) for r in reader.poll("/reference")]
         assert [(m.header.stamp.nanosec, m.position, m.velocity, m.acceleration) for m in back] == [
             (1_000_000 * (k + 1), 0.01 * k, math.pi, -1e-300) for k in range(n)]
         assert reader.lost("/joint_states") == 0
+    finally:
+        reader.close()
+
+
+def test_every_recorded_message_comes_back_whole_even_when_its_strings_change(ros, tmp_path):
+    """Bools, integers and header-less messages are tapped as numbers; a string that changes (a law
+    switched, a fault latched) gives the stream a new template from that message on; the last batch is
+    written by flush (what a node process does when it stops)."""
+    from rosgraph_msgs.msg import Clock
+
+    from flexlink.control.laws import ControlOutput
+    from flexlink.ros.convert import clock, controller_status, float64
+    from flexlink.ros.tap import RECORDED_ROLES
+    from flexlink_msgs.msg import BridgeStatus, ControllerStatus
+
+    path = create(tapped_topics(GRAPH_TOPICS, RECORDED_ROLES), directory=str(tmp_path))
+    node = ros.add(Node("tapped", context=ros.context))
+    pubs = {"/controller/status": node.create_publisher(ControllerStatus, "controller/status", 10),
+            "/torque_command": node.create_publisher(Float64, "torque_command", 10),
+            "/clock": node.create_publisher(Clock, "/clock", 10),
+            "/hardware_bridge/status": node.create_publisher(BridgeStatus, "hardware_bridge/status", 10)}
+    reader = TapReader(str(path))
+    sent: dict[str, list] = {t: [] for t in pubs}
+    try:
+        writers = attach([node], str(path))
+        n = 2 * BATCH + 5  # two full batches and a part one, flushed
+        for k in range(n):
+            law = "robust_adrc" if k < BATCH + 3 else "ladrc"  # switched mid-batch
+            out = ControlOutput(law, 0.1 * k, -k, 2.0 * k, 1.5, k % 2 == 0, 0.005 * k * k)
+            fault = "" if k < n - 1 else "the board watchdog expired"
+            msgs = {"/controller/status": controller_status(1_000_000 * k, out, stale=k % 3 == 0),
+                    "/torque_command": float64(-0.5 * k),
+                    "/clock": clock(1_000_000 * k),
+                    "/hardware_bridge/status": BridgeStatus(
+                        header=header(1_000_000 * k), armed=k > 2, fault=fault, voltage_command=0.25 * k,
+                        voltage_applied=math.inf if k == 7 else 0.2 * k, saturated=False,
+                        watchdog_expired=bool(fault), command_age=1e-3 * k, encoder_counts=-3 * k,
+                        gauge_volts=-0.01 * k, missed_samples=2**40 + k)}
+            for topic, msg in msgs.items():
+                pubs[topic].publish(msg)
+                sent[topic].append(msg)
+        writers.flush()
+        for topic, cls in (("/controller/status", ControllerStatus), ("/torque_command", Float64),
+                           ("/clock", Clock), ("/hardware_bridge/status", BridgeStatus)):
+            records = reader.poll(topic)
+            assert [deserialize_message(d, cls) for d in reader.cdrs(topic, records)] == sent[topic], topic
+        assert {r.generation for r in reader.poll("/controller/status")} == set()  # read once
     finally:
         reader.close()

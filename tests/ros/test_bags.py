@@ -79,6 +79,43 @@ def test_launch_record_counts_and_reports_no_loss(ros_env, tmp_path):
     assert len(logged) >= 3 and recorded == logged
 
 
+def test_a_bag_from_the_tap_decodes_to_the_bag_over_dds_of_the_same_run(ros_env, tmp_path, monkeypatch):
+    """The launch's recorder takes the per-sample topics from the shared-memory tap; a second recorder of the
+    same lockstep run subscribes to them over DDS (the plant counts it among its subscribers, so it hears
+    every sample): both bags hold the same messages, and the tapped one's log times are publish times."""
+    from flexlink.bag import SYSTEM_TOPICS, plant_topics
+    from flexlink.ros.launcher import Launch, load_graph
+    from flexlink.ros.recorder import Recorder, message_class
+    from flexlink.ros.tap import RECORDED_ROLES, tapped_topics
+    from flexlink.tap import TAP_ENV, create
+
+    for name in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE"):
+        monkeypatch.setenv(name, ros_env[name])
+    topics = {**plant_topics(True), **SYSTEM_TOPICS}
+    tap = create(tapped_topics(topics, RECORDED_ROLES), directory=str(tmp_path))
+    tapped = Recorder(tmp_path / "tap", topics, gate=True, tap=tap)
+    dds = Recorder(tmp_path / "dds", topics, gate=True)
+    assert not tapped.counts_on_dds and dds.counts_on_dds
+    try:
+        with Launch(load_graph("sim_robust_adrc"), "lockstep", 1.0, observers=1, env={TAP_ENV: str(tap)},
+                    out=open(os.devnull, "w")) as launch:  # noqa: SIM115 - closed with the process
+            assert launch.wait(timeout=300).returncode == 0
+    finally:
+        for recorder in (tapped, dds):
+            recorder.settle()
+            recorder.close()
+    per_sample = {n if n.startswith("/") else f"/{n}" for n in tapped_topics(topics, RECORDED_ROLES)}
+    assert per_sample == {"/joint_states", "/reference", "/eso/estimate", "/torque_command",
+                          "/controller/status", "/clock"}
+    a, b = messages(tmp_path / "tap", per_sample), messages(tmp_path / "dds", per_sample)
+    for topic in per_sample:
+        assert len(a[topic]) == len(b[topic]) >= 1001, topic
+        cls = message_class(topics[topic.lstrip("/") if topic != "/clock" else topic])
+        decoded = [deserialize_message(d, cls) for d in a[topic]]
+        assert decoded == [deserialize_message(d, cls) for d in b[topic]], topic
+    assert tapped.tap_lost() == dict.fromkeys(per_sample, 0)
+
+
 def test_recorder_killed_with_sigkill_leaves_the_complete_chunks_readable(ros_env, tmp_path):
     bag = tmp_path / "killed"
     rec = Proc([flexlink_path(), "bag", "record", "--all", "-o", str(bag)], ros_env)

@@ -11,10 +11,10 @@ import sys
 
 import pytest
 
-from flexlink.tap import CAPACITY, MAX_VALUES, Record, Tap, TapError, create
+from flexlink.tap import CAPACITY, MAX_VALUES, TEMPLATE_SLOTS, Record, Tap, TapError, create
 
 WALL = 1_797_000_000_000_000_000  # a wall-clock time [ns] the writer stamps records with
-SLOT = 24 + 8 * MAX_VALUES + 8  # a record's slot: index, stamp, wall time, values, index
+SLOT = 32 + 8 * MAX_VALUES + 8  # a record's slot: index, stamp, wall time, template, values, index
 STREAMS = {"/joint_states": "sensor_msgs/msg/JointState", "/reference": "flexlink_msgs/msg/Reference"}
 
 
@@ -117,3 +117,18 @@ def test_a_new_tap_sweeps_the_files_of_launchers_that_are_gone(tmp_path):
     made = create(STREAMS, directory=str(tmp_path))
     assert not stale.exists() and live.exists() and other.exists()
     assert made.name.startswith(f"flexlink-tap-{os.getpid()}-")
+
+
+def test_a_new_template_goes_with_the_records_after_it_and_old_ones_are_kept_a_while(path):
+    with Tap(path) as writer, Tap(path) as reader:
+        js, rd = writer.streams["/joint_states"], reader.streams["/joint_states"]
+        js.begin(b"first", 1)
+        js.write(0, WALL, (0.0,))
+        assert js.retemplate(b"second")
+        js.write(1, WALL + 1, (1.0,))
+        assert [(r.stamp_ns, r.generation) for r in rd.read()] == [(0, 1), (1, 2)]
+        assert rd.template(1) == b"first" and rd.template(2) == rd.template() == b"second"
+        for k in range(TEMPLATE_SLOTS):
+            js.retemplate(f"t{k}".encode())
+        assert rd.template(1) is None  # its slot reused by a newer generation: those records are lost
+        assert not js.retemplate(b"x" * 5000)  # longer than a template slot

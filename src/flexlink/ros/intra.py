@@ -23,7 +23,7 @@ message info. Pairs whose QoS DDS would not match (a best-effort publisher for a
 volatile one for a transient-local subscription) get nothing locally either.
 
 Messages are shared, not copied: a callback must not modify a message it receives (docs/nodes.md).
-``audit=True`` checks that, by serializing each message before and after each callback (tests).
+``audit=True`` checks that, by comparing each message's repr before and after each callback (tests).
 
 Uses rclpy 7.1 internals (``Publisher.publish`` shadowed on the instance, ``Subscription._callback_type``,
 the QoS profile attributes), as flexlink.ros.executor does; tests/nodes/test_intra.py pins them.
@@ -42,7 +42,6 @@ from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.publisher import Publisher
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.serialization import serialize_message
 from rclpy.subscription import Subscription
 
 from flexlink.errors import FlexlinkError
@@ -210,9 +209,11 @@ class IntraProcess:
     @staticmethod
     def _audited(ls: LocalSubscription) -> Callable[[Any], None]:
         def callback(msg: Any) -> None:
-            before = serialize_message(msg)
+            # repr, not CDR: rclpy leaves CDR padding uninitialised (two serializations of one message can
+            # differ); a float's repr is exact and a NaN's equal to itself
+            before = repr(msg)
             ls.sub.callback(msg)
-            if serialize_message(msg) != before:
+            if repr(msg) != before:
                 raise SharedMessageModified(
                     f"node {ls.node.get_name()!r} modified a {type(msg).__name__} it received on "
                     f"{ls.sub.topic_name}: intra-process messages are shared, not copied")

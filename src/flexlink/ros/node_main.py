@@ -18,6 +18,7 @@ import sys
 import time
 import traceback
 from collections.abc import Callable, Sequence
+from typing import Any
 
 import rclpy
 from rclpy.duration import Duration
@@ -57,14 +58,15 @@ def flush_publishers(node: Node, timeout: float = FLUSH_TIMEOUT) -> bool:
     return acked
 
 
-def _attach_tap(nodes: Sequence[Node]) -> None:
+def _attach_tap(nodes: Sequence[Node]) -> Any:
     """The launch's sample tap (``FLEXLINK_TAP``, flexlink.ros.tap) on ``nodes``' loop-topic publishers, if
-    it has one (its file stays mapped while the publishers that write it live)."""
+    it has one: its writers, to flush when the nodes stop (None without a tap)."""
     path = os.environ.get(TAP_ENV)
-    if path:
-        from flexlink.ros.tap import attach  # (a process outside a launch's view never loads it)
+    if not path:
+        return None
+    from flexlink.ros.tap import attach  # (a process outside a launch never loads it)
 
-        attach(nodes, path)
+    return attach(nodes, path)
 
 
 def _refusal(err: Exception) -> str:
@@ -100,13 +102,14 @@ def run_nodes(node_factories: Sequence[Callable[[], Node]], args: Sequence[str] 
     install_signal_handlers()  # whatever was inherited (flexlink.proc)
     die_with_parent()  # started by the launcher: end with it, however it died
     nodes: list[Node] = []
+    tap = None
     executor = LeanExecutor(max_wait=SIGNAL_POLL, intra_process=os.environ.get(INTRA_ENV, "1") != "0")
     code = 0
     try:
         for factory in node_factories:
             nodes.append(factory())
             executor.add_node(nodes[-1])
-        _attach_tap(nodes)  # a launch's live view reads the loop topics there, not over DDS
+        tap = _attach_tap(nodes)  # a launch's view and recorder read the loop topics there, not over DDS
         # start-up objects (numba, numpy, message types) to the permanent generation: the collector then
         # scans only what the loop allocates, and a full collection costs microseconds, not milliseconds
         gc.collect()
@@ -142,6 +145,8 @@ def run_nodes(node_factories: Sequence[Callable[[], Node]], args: Sequence[str] 
             stop = getattr(node, "stop", None)
             if callable(stop):
                 stop()
+        if tap is not None:
+            tap.flush()  # the last batch of each tapped publisher (the recorder reads it after we end)
         flush = FLUSH_TIMEOUT
         if parent_died():  # nobody reads our output any more: a write would raise BrokenPipeError
             flush = ORPHAN_FLUSH_TIMEOUT

@@ -15,6 +15,14 @@ acts on the newest) also shows as missing, which is the loop's miss, not the rec
 count of published states (its run summary on `diagnostics`, recorded too) checks joint_states exactly.
 DDS's message_lost event is no help here: Fast DDS did not raise it when a keep-last writer overwrote
 samples a slow reader never got (measured: 997 of 2000 lost, 0 events).
+
+From a tap (``tap``: a launch's shared-memory sample tap, flexlink.tap): the per-sample topics the tap
+carries are read from it every :data:`TAP_POLL` s instead of being subscribed, so the loop's process
+writes each sample to shared memory (a few microseconds) instead of delivering it to a reader in another
+process over DDS. The bag is the same: every sample, the publisher's CDR rebuilt from the template and the
+values (flexlink.ros.tap.TapReader), log times the publish times. A stream its writer found untappable is
+subscribed instead. Samples the recorder fell too far behind to read (more than the tap's 8 s ring) are
+counted and reported as missing.
 """
 
 from __future__ import annotations
@@ -25,6 +33,7 @@ import threading
 import time
 from collections.abc import Mapping
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from rclpy.qos import DurabilityPolicy, QoSProfile
 from rosbags.rosbag2.metadata import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
@@ -32,7 +41,10 @@ from rosbags.rosbag2.metadata import Qos, QosDurability, QosHistory, QosLiveline
 from flexlink.bag import BagWriter, Topic
 from flexlink.ros.drain import wait_until_quiet
 from flexlink.ros.observer import ObserverNode
-from flexlink.ros.qos import reliable
+from flexlink.ros.qos import CLOCK_QOS, CONTROL_QOS, reliable
+
+if TYPE_CHECKING:
+    from flexlink.ros.tap import TapReader
 
 # reliable and deep: a recorder that falls briefly behind a 1 kHz burst must not lose samples; volatile so
 # it matches every publisher (transient-local ones such as /rosout included)
@@ -84,6 +96,7 @@ def rosbag_qos(profile: QoSProfile) -> Qos:
     )
 
 
+TAP_POLL = 0.02  # s between reads of the tap (its ring holds 8 s)
 STAMP_WINDOW_NS = 10 * 1_000_000_000  # a stamp arriving this long after a newer one counts again (late)
 STAMP_WINDOW_MAX = 20_000  # held stamps before a sweep: 10 s of a 1 kHz graph, about 2 MB
 
@@ -106,6 +119,7 @@ class Recorder(ObserverNode):
         namespace: str = "",
         compress: bool = False,
         gate: bool = False,
+        tap: Path | str | None = None,
     ) -> None:
         super().__init__("flexlink_recorder", namespace)
         self.path = Path(bag)
@@ -121,21 +135,45 @@ class Recorder(ObserverNode):
         self._bit: dict[str, int] = {}
         self._stamped: dict[str, bool] = {}
         self._subscriptions = {}
-        held = {n: m for n, m in topics.items() if gate and graph_role(n) == "joint_states"}
+        self._tap: TapReader | None = None
+        self._tap_lock = threading.Lock()
+        self._from_tap: dict[str, str] = {}  # resolved topic -> type, read from the tap
+        if tap is not None:
+            from flexlink.ros.tap import TapReader
+
+            self._tap = TapReader(str(tap))
+            for name, msgtype in topics.items():
+                resolved = self.node.resolve_topic_name(name)
+                if resolved in self._tap.topics:
+                    self._track(resolved)
+                    self._from_tap[resolved] = msgtype
+        held = {n: m for n, m in topics.items() if gate and graph_role(n) == "joint_states"
+                and self.node.resolve_topic_name(n) not in self._from_tap}
         for name, msgtype in topics.items():
-            if name not in held:
+            if name not in held and self.node.resolve_topic_name(name) not in self._from_tap:
                 self._subscribe(name, msgtype)
         self._closed = False
+        if self._from_tap:
+            self.node.create_timer(TAP_POLL, self.poll_tap)
         if held:
             graph = [s for t, s in self._subscriptions.items() if graph_role(t) in GATED or t == "/clock"]
             self.when_matched(graph, lambda: [self._subscribe(n, m) for n, m in held.items()])
         self.start()
 
-    def _subscribe(self, name: str, msgtype: str) -> None:
-        resolved = self.node.resolve_topic_name(name)
+    @property
+    def counts_on_dds(self) -> bool:
+        """The recorder is a DDS subscriber of joint_states (a plant counts it among ``min_subscribers``);
+        from a tap it is not, and needs not be: the tap holds every sample from the first."""
+        return not any(graph_role(t) == "joint_states" for t in self._from_tap)
+
+    def _track(self, resolved: str) -> None:
         self._distinct[resolved] = 0
         self._bit[resolved] = 1 << len(self._bit)
         self._stamped[resolved] = graph_role(resolved) in STAMPED  # decided once, not per message
+
+    def _subscribe(self, name: str, msgtype: str) -> None:
+        resolved = self.node.resolve_topic_name(name)
+        self._track(resolved)
         self._subscriptions[resolved] = self.node.create_subscription(
             message_class(msgtype),
             name,
@@ -155,6 +193,41 @@ class Recorder(ObserverNode):
             if self._stamped[topic]:
                 sec, nsec = _STAMP.unpack_from(data, 4)
                 self._count_stamp(topic, sec * 1_000_000_000 + nsec)
+
+    def poll_tap(self) -> None:
+        """Write what the tapped publishers wrote since the last poll (the timer's, and a last one at
+        :meth:`settle`); a stream found untappable is subscribed from then on."""
+        with self._tap_lock:  # the timer's thread and settle's: one reader of the tap at a time
+            if not self._closed:
+                self._poll_tap()
+
+    def _poll_tap(self) -> None:
+        tap = self._tap
+        assert tap is not None
+        batch = []
+        for topic, msgtype in list(self._from_tap.items()):
+            if topic not in tap.topics:  # its writer refused it: over DDS from now on
+                del self._from_tap[topic]
+                self._subscribe(topic, msgtype)
+                continue
+            records = tap.poll(topic)
+            if records:
+                batch += [(r.wall_ns, topic, msgtype, r.stamp_ns, d)
+                          for r, d in zip(records, tap.cdrs(topic, records), strict=True)]
+        batch.sort(key=lambda b: b[0])  # one write order for the streams' interleaved batches
+        with self._lock:
+            if self._closed:
+                return
+            for wall_ns, topic, msgtype, stamp_ns, data in batch:
+                if topic not in self._writer.connections:
+                    self._writer.add_topic(self._describe(topic, msgtype))
+                self._writer.write(topic, wall_ns, data)
+                if self._stamped[topic]:
+                    self._count_stamp(topic, stamp_ns)
+
+    def tap_lost(self) -> dict[str, int]:
+        """Per tapped topic, samples the recorder fell too far behind to read."""
+        return {t: self._tap.lost(t) for t in self._from_tap} if self._tap is not None else {}
 
     def _count_stamp(self, topic: str, ns: int) -> None:
         self._recent[ns] = self._recent.get(ns, 0) | self._bit[topic]
@@ -183,7 +256,10 @@ class Recorder(ObserverNode):
         type_hash = next(
             (str(i.topic_type_hash) for i in infos if str(i.topic_type_hash).startswith("RIHS01_")), None
         )
-        return Topic(topic, msgtype, tuple(rosbag_qos(i.qos_profile) for i in infos), type_hash)
+        offered = tuple(rosbag_qos(i.qos_profile) for i in infos)
+        if not offered and topic in self._from_tap:  # a tapped topic before its writer was discovered
+            offered = (rosbag_qos(CLOCK_QOS if topic == "/clock" else CONTROL_QOS),)
+        return Topic(topic, msgtype, offered, type_hash)
 
     def received(self, topic: str) -> int:
         """Messages of ``topic`` written to the bag so far."""
@@ -193,6 +269,8 @@ class Recorder(ObserverNode):
         """Wait until nothing has arrived for ``quiet`` s (queues drained), at most ``timeout`` s."""
 
         def total() -> int:
+            if self._from_tap:
+                self.poll_tap()
             with self._lock:
                 return sum(self._writer.counts.values())
 
@@ -206,6 +284,9 @@ class Recorder(ObserverNode):
             self._closed = True
         self.stop()
         self._writer.close()
+        if self._tap is not None:
+            with self._tap_lock:
+                self._tap.close()
 
     def loss_report(self) -> list[tuple[str, int, int | None]]:
         """(topic, received, expected or None) per topic, as the module docstring explains: stamped topics

@@ -1,13 +1,16 @@
-"""ROS messages in and out of the sample tap (flexlink.tap): publishers that also write it, and the view's
-reader that gives the messages back as the CDR the publisher sent.
+"""ROS messages in and out of the sample tap (flexlink.tap): publishers that also write it, and the readers
+(the live view, the launch's recorder) that get the messages back as the CDR the publisher sent.
 
-A launch with ``--view`` creates a tap for the loop topics (:data:`TAPPED_ROLES`) and names it to every
-process it starts in ``FLEXLINK_TAP``. A node process (flexlink.ros.node_main) then :func:`attach`\\ es it:
-each of its publishers on a tapped topic also writes every message's stamp and numeric fields (float64
-scalars and sequences, in field order) to the tap, :data:`BATCH` messages at a time (so a message must not
-be changed after it is published: the flexlink nodes build one per sample); the first message, serialized,
-is the stream's template for the rest (names, frame id). The view (flexlink.ros.view)
-:meth:`TapReader.poll`\\ s it.
+A launch creates a tap for the per-sample topics its observers read (the view: :data:`TAPPED_ROLES`; the
+recorder: every per-sample graph topic, :data:`RECORDED_ROLES`) and names it to every process it starts in
+``FLEXLINK_TAP``. A node process (flexlink.ros.node_main) then :func:`attach`\\ es it: each of its
+publishers on a tapped topic also writes every message's stamp and numeric leaves (floats, integers and
+bools, nested messages such as the header included, in field order) to the tap, :data:`BATCH` messages at
+a time (so a message must not be changed after it is published: the flexlink nodes build one per sample).
+What is not numeric (strings, sequence lengths: joint names, a law's name, a fault) is the template's: the
+first message, serialized, and a new one whenever that changes. :meth:`TapWriters.flush` writes what a
+publisher still holds (node_main does at shutdown). A message with a sequence of messages, or wider than a
+record, marks its stream not tappable: its readers subscribe to it instead.
 
 This wraps ``Publisher.publish`` on the instance (rclpy 7.1: a plain class without ``__slots__``; pinned by
 tests/nodes/test_tap_publishers.py), so the nodes stay unaware of the tap.
@@ -15,173 +18,252 @@ tests/nodes/test_tap_publishers.py), so the nodes stay unaware of the tap.
 
 from __future__ import annotations
 
-import struct
+import operator
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Sequence
 from typing import Any
 
+import numpy as np
 from rclpy.node import Node
-from rclpy.serialization import deserialize_message, serialize_message
+from rclpy.serialization import serialize_message
 
 from flexlink.ros.convert import to_ns
 from flexlink.tap import Record, Stream, Tap, TapError
 
 # messages a tapped publisher gathers before writing them: one warm pass over 16 costs half what 16 passes
-# after each DDS write cost (5.5 against 12 us a publish on the 2-core VM); the view gets them 16 ms late
+# after each DDS write cost (5.5 against 12 us a publish on the 2-core VM); readers get them 16 ms late
 BATCH = 16
-_Runs = list[tuple[int, int, int, struct.Struct]]  # where a record's values go in its CDR (see _layout)
 TAPPED_ROLES = ("joint_states", "reference")  # one message per loop sample, drawn by the view's scene
-NUMERIC = ("double", "sequence<double>")
+# every per-sample topic of a graph: what the launch's recorder reads from the tap
+RECORDED_ROLES = ("joint_states", "reference", "eso/estimate", "torque_command", "controller/status",
+                  "/clock", "hardware_bridge/status")
+NUMERIC = frozenset({"boolean", "octet", "char", "byte", "int8", "uint8", "int16", "uint16", "int32",
+                     "uint32", "int64", "uint64", "float", "double"})
 
 
-def tapped_topics(topics: dict[str, str]) -> dict[str, str]:
-    """Those of ``topics`` ({name: type}) a launch taps, the loop's per-sample topics, by their names in
-    the root namespace (a launch's), as its publishers resolve them."""
+def tapped_topics(topics: dict[str, str], roles: Sequence[str] = TAPPED_ROLES) -> dict[str, str]:
+    """Those of ``topics`` ({name: type}) whose graph role is one of ``roles``, by their names in the root
+    namespace (a launch's), as its publishers resolve them."""
     from flexlink.ros.recorder import graph_role  # (not in the node processes, which only attach)
 
     return {name if name.startswith("/") else f"/{name}": t for name, t in topics.items()
-            if graph_role(name) in TAPPED_ROLES}
+            if graph_role(name) in roles}
 
 
-def numeric_fields(msg_class: type) -> list[tuple[str, bool]]:
-    """(field, is a sequence) of the float64 fields of ``msg_class``, in field order: what a record holds."""
-    fields = msg_class.get_fields_and_field_types()  # type: ignore[attr-defined]
-    return [(name, kind.startswith("sequence")) for name, kind in fields.items() if kind in NUMERIC]
+def _element(kind: str) -> tuple[str, bool]:
+    """rclpy's field type -> (element type, is a sequence or array): 'sequence<double, 3>' -> ('double',
+    True), 'double[3]' -> ('double', True), 'string<8>' -> ('string', False)."""
+    if kind.startswith("sequence<"):
+        return kind[len("sequence<"):-1].split(",")[0].split("<")[0].strip(), True
+    if kind.endswith("]"):
+        return kind[: kind.index("[")].split("<")[0], True
+    return kind.split("<")[0], False
 
 
-def _flattener(msg_class: type) -> Callable[[Any], list[float]]:
-    fields = numeric_fields(msg_class)
+class Plan:
+    """How one message class goes into a record: its numeric leaves (field paths, in field order), the
+    non-numeric ``shape`` a template holds, and where its stamp is. TapError if it cannot be tapped."""
 
-    def flatten(msg: Any) -> list[float]:
-        out: list[float] = []
-        for name, seq in fields:
-            value = getattr(msg, name)
-            if seq:
-                out.extend(value)
+    def __init__(self, msg: Any) -> None:
+        self.leaves: list[tuple[Callable[[Any], Any], bool]] = []  # (getter, is a sequence)
+        self._shape: list[Callable[[Any], Any]] = []
+        self._walk(msg, "")
+        fields = type(msg).get_fields_and_field_types()
+        stamp = "header.stamp" if "header" in fields else next(
+            (name for name, kind in fields.items() if kind == "builtin_interfaces/Time"), None)
+        self._stamp = operator.attrgetter(stamp) if stamp else None
+
+    def _walk(self, msg: Any, prefix: str) -> None:
+        for name, kind in type(msg).get_fields_and_field_types().items():
+            path, (element, seq) = prefix + name, _element(kind)
+            get = operator.attrgetter(path)
+            if element in NUMERIC:
+                self.leaves.append((get, seq))
+                if seq:
+                    self._shape.append(lambda m, g=get: len(g(m)))
+            elif element in ("string", "wstring"):
+                self._shape.append((lambda m, g=get: tuple(g(m))) if seq else get)
+            elif seq:
+                raise TapError(f"{type(msg).__name__}.{path}: a sequence of messages is not tapped")
             else:
-                out.append(value)
+                self._walk(getattr(msg, name), path + ".")
+
+    def values(self, msg: Any) -> list[Any]:
+        out: list[Any] = []
+        for get, seq in self.leaves:
+            if seq:
+                out.extend(get(msg))
+            else:
+                out.append(get(msg))
         return out
 
-    return flatten
+    def shape(self, msg: Any) -> tuple:
+        return tuple(f(msg) for f in self._shape)
+
+    def stamp_ns(self, msg: Any) -> int:
+        return to_ns(self._stamp(msg)) if self._stamp is not None else 0
 
 
-def _tap_publisher(publisher: Any, stream: Stream) -> None:
-    publish = publisher.publish
-    flatten = _flattener(publisher.msg_type)
-    width: int | None = None
-    pending: list[tuple[Any, int]] = []  # (message, wall time) published since the last write to the tap
+class _Writer:
+    """One tapped publisher: what it published since its last batch, written to its stream."""
 
-    def tapped(msg: Any) -> None:
-        publish(msg)
-        if isinstance(msg, bytes):
-            return  # a serialized message: its values are not at hand (the flexlink nodes publish objects)
-        pending.append((msg, time.time_ns()))
-        if len(pending) >= BATCH:
-            write()
+    def __init__(self, stream: Stream) -> None:
+        self.stream = stream
+        self.pending: list[tuple[Any, int]] = []  # (message, wall time published)
+        self._plan: Plan | None = None
+        self._shape: tuple | None = None
+        self._width = 0
+        self.live = True  # False once the stream was found not tappable
 
-    def write() -> None:
-        nonlocal width
+    def flush(self) -> None:
+        pending, self.pending = self.pending, []
         for msg, wall_ns in pending:
-            values = flatten(msg)
-            if width is None:
-                width = len(values) if stream.begin(serialize_message(msg), len(values)) else -1
-            if len(values) == width:  # a message of another shape than the template is not tapped
-                stream.write(to_ns(msg.header.stamp), wall_ns, values)
-        pending.clear()
+            if self.live:
+                self._write(msg, wall_ns)
 
-    publisher.publish = tapped
+    def _write(self, msg: Any, wall_ns: int) -> None:
+        stream = self.stream
+        if self._plan is None:
+            try:
+                self._plan = Plan(msg)
+            except TapError:
+                self.live = False
+                stream.refuse()
+                return
+        plan = self._plan
+        values = plan.values(msg)
+        shape = plan.shape(msg)
+        if shape != self._shape:
+            template = serialize_message(msg)
+            if self._shape is None:
+                self.live = stream.begin(template, len(values))
+                self._width = len(values)
+            elif len(values) != self._width or not stream.retemplate(template):
+                self.live = False  # another width than the record's: the readers subscribe instead
+                stream.refuse()
+            if not self.live:
+                return
+            self._shape = shape
+        stream.write(plan.stamp_ns(msg), wall_ns, values)
 
 
-def attach(nodes: Iterable[Node], path: str) -> Tap:
-    """Tap the publishers of ``nodes`` on the topics of the tap file ``path``. The tap, to keep open while
-    the nodes publish."""
-    tap = Tap(path)
+class TapWriters:
+    """The tapped publishers of a process; :meth:`flush` at shutdown writes what they still hold."""
+
+    def __init__(self, tap: Tap) -> None:
+        self.tap = tap
+        self.writers: list[_Writer] = []
+
+    def add(self, publisher: Any, stream: Stream) -> None:
+        writer = _Writer(stream)
+        self.writers.append(writer)
+        publish = publisher.publish
+
+        def tapped(msg: Any) -> None:
+            publish(msg)
+            if isinstance(msg, bytes):
+                return  # serialized: its values are not at hand (the flexlink nodes publish objects)
+            writer.pending.append((msg, time.time_ns()))
+            if len(writer.pending) >= BATCH:
+                writer.flush()
+
+        publisher.publish = tapped
+
+    def flush(self) -> None:
+        for writer in self.writers:
+            writer.flush()
+
+
+def attach(nodes: Iterable[Node], path: str) -> TapWriters:
+    """Tap the publishers of ``nodes`` on the topics of the tap file ``path``. Keep the result while the
+    nodes publish, and flush it when they stop."""
+    writers = TapWriters(Tap(path))
     for node in nodes:
         for publisher in node.publishers:
-            stream = tap.streams.get(publisher.topic_name)
+            stream = writers.tap.streams.get(publisher.topic_name)
             if stream is not None:
-                _tap_publisher(publisher, stream)
-    return tap
+                writers.add(publisher, stream)
+    return writers
 
 
 class TapReader:
-    """The view's side: the tapped messages since the last poll, as the publisher's CDR.
+    """A reader's side: the tapped messages since the last poll, as the publisher's CDR.
 
-    A record's CDR is its stream's template with the stamp and the values written in place: the sequence
-    lengths are the template's, so every value sits at a fixed offset of the serialized message (found once,
-    from a serialization of the template with distinct marker values). 2-5 us a message instead of rclpy's
-    15 us serialization. The bytes may differ from the publisher's in CDR padding, which rclpy leaves
+    A record's CDR is its template with the record's values written in place: within one template the
+    strings and sequence lengths are fixed, so every numeric leaf sits at a fixed offset of the serialized
+    message (flexlink.analysis.cdr.Layout finds them from the template and writes a batch of records as
+    one numpy array). The bytes may differ from the publisher's in CDR padding, which rclpy leaves
     uninitialised; tests/nodes/test_tap_publishers.py pins that they decode to the published message."""
 
     def __init__(self, path: str) -> None:
-        from flexlink.ros.introspect import message_type  # (the view's process has it; a node's need not)
+        from flexlink.analysis.cdr import Layout  # (a reader's process has rosbags; a node's need not)
+        from flexlink.bag import typestore
 
-        self._message_type = message_type
+        self._probe, self._store = Layout.probe, typestore()
         self.tap = Tap(path)
-        self._layout: dict[str, tuple[bytes, _Runs, type]] = {}
+        self._layouts: dict[tuple[str, int], Any] = {}
+        self._lost: dict[str, int] = {}  # records whose template was gone before they were read
 
     @property
     def topics(self) -> set[str]:
-        """The topics the tap carries, unless its writer found them too wide (then they are subscribed)."""
+        """The topics the tap carries, unless their writer found them untappable (then subscribed)."""
         return {t for t, s in self.tap.streams.items() if not s.refused()}
 
     def poll(self, topic: str) -> list[Record]:
-        """``topic``'s new records (none before its first message)."""
+        """``topic``'s new records (none before its first message), each with its template at hand."""
         stream = self.tap.streams[topic]
         records = stream.read()
-        if records and topic not in self._layout:
-            template = stream.template()
-            assert template is not None  # a stream has records only after its template
-            self._layout[topic] = _layout(template, self._message_type(stream.msgtype))
-        return records
+        kept = [r for r in records if self._layout(topic, r.generation) is not None]
+        if len(kept) < len(records):
+            self._lost[topic] = self._lost.get(topic, 0) + len(records) - len(kept)
+        return kept
+
+    def _layout(self, topic: str, generation: int) -> Any:
+        key = (topic, generation)
+        if key not in self._layouts:
+            stream = self.tap.streams[topic]
+            template = stream.template(generation)
+            if template is None:
+                return None
+            self._layouts = {k: v for k, v in self._layouts.items() if k[0] != topic or k[1] > generation - 8}
+            self._layouts[key] = self._probe(self._store, stream.msgtype, template)
+        return self._layouts[key]
 
     def lost(self, topic: str) -> int:
-        return self.tap.streams[topic].lost
+        """Records of ``topic`` this reader missed: lapped by the writer, or their template gone (also after
+        :meth:`close`)."""
+        stream = self.tap.streams.get(topic)
+        return (stream.lost if stream is not None else 0) + self._lost.get(topic, 0)
 
-    def cdr(self, topic: str, record: Record) -> bytes:
-        """What the publisher sent for ``record``, serialized."""
-        template, runs, _ = self._layout[topic]
-        out = bytearray(template)
-        values = (*divmod(record.stamp_ns, 1_000_000_000), *record.values)
-        for offset, first, count, packer in runs:
-            packer.pack_into(out, offset, *values[first : first + count])
-        return bytes(out)
+    def cdrs(self, topic: str, records: Sequence[Record]) -> list[bytes]:
+        """What the publisher sent for each of ``records`` (from :meth:`poll`), serialized."""
+        out: list[bytes] = [b""] * len(records)
+        groups: dict[int, list[int]] = {}
+        for i, r in enumerate(records):
+            groups.setdefault(r.generation, []).append(i)
+        for generation, index in groups.items():
+            layout = self._layouts[(topic, generation)]
+            values = np.array([records[i].values for i in index], dtype=np.float64)
+            columns, at = {}, 0
+            for leaf, _ in layout.fields:
+                n = leaf.count or 1
+                columns[leaf.path] = values[:, at] if leaf.count is None else values[:, at : at + n]
+                at += n
+            rows = layout.encode(columns, len(index))
+            for i, row in zip(index, rows, strict=True):
+                out[i] = row.tobytes()
+        return out
 
     def message(self, topic: str, record: Record) -> Any:
-        """``topic``'s message of ``record``."""
-        return deserialize_message(self.cdr(topic, record), self._layout[topic][2])
+        """``topic``'s message of ``record``, as rclpy's class."""
+        from rclpy.serialization import deserialize_message
+
+        from flexlink.ros.introspect import message_type
+
+        return deserialize_message(self.cdrs(topic, [record])[0],
+                                   message_type(self.tap.streams[topic].msgtype))
 
     def close(self) -> None:
+        for topic, stream in self.tap.streams.items():
+            self._lost[topic] = self._lost.get(topic, 0) + stream.lost
         self.tap.close()
-
-
-def _layout(template: bytes, msg_class: type) -> tuple[bytes, _Runs, type]:
-    """(template, [(offset, first value, count, Struct)] packing the stamp (values 0, 1: sec, nanosec) and
-    each run of adjacent numeric values in place, the class)."""
-    msg = deserialize_message(template, msg_class)
-    fields = numeric_fields(msg_class)
-    width = sum(len(getattr(msg, name)) if seq else 1 for name, seq in fields)
-    # distinct NaN payloads: no real value, length or header byte run looks like them
-    markers = [struct.unpack("<d", struct.pack("<Q", 0x7FF4_0000_5AB0_0000 + k))[0] for k in range(width)]
-    at = 0
-    for name, seq in fields:
-        n = len(getattr(msg, name)) if seq else 1
-        setattr(msg, name, markers[at : at + n] if seq else markers[at])
-        at += n
-    marked = serialize_message(msg)
-    order = "<" if marked[1] == 1 else ">"  # CDR encapsulation: byte 1 is 1 for little-endian
-    runs = [[4, 0, 2, "iI"]]  # offset, first value, count, format; after the encapsulation: the stamp
-    end = 12
-    for k, m in enumerate(markers):
-        pattern = struct.pack(f"{order}d", m)
-        off = marked.find(pattern)
-        if off < end or marked.count(pattern) != 1:
-            raise TapError(f"tap: cannot locate the values of {msg_class.__name__} in its CDR")
-        if off == end and len(runs) > 1:  # adjacent to the previous value: the same run
-            runs[-1][2] += 1
-            runs[-1][3] += "d"
-        else:
-            runs.append([off, k + 2, 1, "d"])
-        end = off + 8
-    packers = [(off, first, count, struct.Struct(order + fmt)) for off, first, count, fmt in runs]
-    return template, packers, msg_class

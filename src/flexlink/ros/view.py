@@ -235,8 +235,8 @@ class LiveView(ObserverNode):
         for topic in sorted(tapped, key=lambda t: self._roles[t] != "reference"):  # references first
             records = self._tap.poll(topic)
             if topic in watched:
-                for r in records:
-                    self._channels[topic].log(self._tap.cdr(topic, r), log_time=r.wall_ns)
+                for r, data in zip(records, self._tap.cdrs(topic, records), strict=True):
+                    self._channels[topic].log(data, log_time=r.wall_ns)
                 self.forwarded += len(records)
             if self._roles[topic] == "reference" and records:
                 self._ref_records = [*self._ref_records[-1:], *records]
