@@ -17,7 +17,8 @@ Run: the node starts disarmed at 0 V and streams the sensors at once. It starts 
 connected (``min_subscribers`` on joint_states, a torque_command publisher); joint_states is published
 from then on (so the trajectory's time origin is the start of the run), the status always. With
 ``auto_arm`` (virtual board only) it then arms as soon as a command is fresh, and again after a command
-timeout once commands are fresh again (never after a fault); with ``duration`` > 0 it disarms after
+timeout once commands are fresh again (never over an operator's disarm, a command conflict or a fault:
+those hold until an explicit ``hardware_bridge/arm``); with ``duration`` > 0 it disarms after
 that long, reports and exits 0. A second torque_command publisher disarms it (checked every 0.1 s).
 ``mode`` exists for the launcher, which sets it: only ``realtime`` is accepted, the hardware has no
 lockstep.
@@ -171,8 +172,11 @@ class BridgeNode(Node):
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         try:
+            had = self.bridge.supervisor.fault
             self.bridge.reset()
-            response.success, response.message = True, "fault cleared; arm to drive the motor again"
+            response.success = True
+            response.message = ("fault cleared; arm to drive the motor again" if had
+                                else "no fault was latched")
         except SafetyError as err:
             response.success, response.message = False, str(err)
         self.get_logger().info(f"reset request: {response.message}")
@@ -220,9 +224,9 @@ class BridgeNode(Node):
         fresh = frame.command_age <= p["command_timeout"]
         if p["auto_arm"] and fresh and not frame.armed and not frame.fault:
             try:
-                self.bridge.arm(now, self._command_count)
+                self.bridge.arm(now, self._command_count, explicit=False)
             except SafetyError:
-                pass  # a command conflict (two publishers): it stays disarmed
+                pass  # held by an operator's disarm or a fault, or a command conflict: it stays disarmed
         return p["duration"] > 0 and now - self._started >= p["duration"]
 
     def _publish(self, f: Frame) -> None:

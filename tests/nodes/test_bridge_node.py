@@ -138,6 +138,27 @@ def test_command_timeout_gives_zero_volts_within_the_timeout_plus_two_samples_an
     wait_status(ros, status, lambda m: m.armed and m.voltage_applied > 0, "driving after re-arming", n)
 
 
+def test_with_auto_arm_an_operators_disarm_holds_until_the_operator_arms(ros):
+    """auto_arm arms at the start and after a command timeout, never over an operator's disarm (issue: it
+    re-armed 82 ms after `flexlink bridge disarm`)."""
+    status = ros.recorder(BridgeStatus, "hardware_bridge/status")
+    Commander(ros, tau=0.0)  # fresh commands that hold the arm where it is
+    ros.node(BridgeNode, min_subscribers=0, command_timeout=TIMEOUT, auto_arm=True)
+    wait_status(ros, status, lambda m: m.armed, "the automatic arm at the start")
+    answer = arm(ros, False)
+    assert answer.success and answer.message == "disarmed: 0 V"
+    n = len(status)
+    wait_status(ros, status, lambda m: not m.armed, "the disarm", n)
+    held = len(status)
+    # fresh commands all the while: 300 samples in which auto_arm would have armed at once
+    ros.wait_for(lambda: sum(m.command_age < TIMEOUT for m in statuses_after(status, held)) > 300,
+                 what="300 samples with fresh commands after the disarm")
+    assert not any(m.armed or m.voltage_applied != 0.0 for m in statuses_after(status, held))
+    assert arm(ros).success  # the operator's arm
+    wait_status(ros, status, lambda m: m.armed, "armed by the operator", held)
+    assert reset(ros).message == "no fault was latched"
+
+
 @pytest.mark.parametrize("bad", [math.nan, math.inf])
 def test_a_non_finite_command_latches_a_fault_at_zero_volts_until_reset(ros, bridge, bad):
     _, status = bridge

@@ -55,6 +55,30 @@ def test_arming_is_refused_with_a_latched_fault_until_reset():
     assert not sup.armed
 
 
+def test_an_operators_disarm_or_a_fault_holds_until_an_explicit_arm():
+    sup = armed()
+    sup.command(TAU, 0.001)
+    sup.disarm()  # the operator's
+    with pytest.raises(SafetyError, match="held disarmed.*only an explicit arm"):
+        sup.arm(0.002, 1, explicit=False)  # auto_arm, with the commands fresh
+    assert not sup.armed and out(sup, 0.002).volts == 0.0
+    sup.arm(0.002, 1)  # the operator's arm
+    assert sup.armed and out(sup, 0.003).volts > 0.0
+    # a command timeout does not hold: an automatic arm may follow it once commands are fresh again
+    out(sup, 0.1)
+    assert sup.watchdog_expired and not sup.armed
+    sup.command(TAU, 0.2)
+    sup.arm(0.2, 1, explicit=False)
+    assert sup.armed
+    # a fault holds, also once it is reset
+    out(sup, 0.201, theta=2.0)
+    sup.reset(0.0, 0.0)
+    with pytest.raises(SafetyError, match="held disarmed"):
+        sup.arm(0.202, 1, explicit=False)
+    sup.arm(0.202, 1)
+    assert sup.armed
+
+
 def test_arming_is_refused_on_a_command_conflict():
     sup = Supervisor(Limits())
     sup.command(TAU, 0.0)

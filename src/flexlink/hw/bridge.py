@@ -235,9 +235,9 @@ class Bridge:
                 command_age=sup.command_age(time.monotonic()),
             )
 
-    def arm(self, now: float, publishers: int) -> None:
+    def arm(self, now: float, publishers: int, explicit: bool = True) -> None:
         with self.lock:
-            self.supervisor.arm(now, publishers)
+            self.supervisor.arm(now, publishers, explicit)
 
     def disarm(self) -> None:
         with self.lock:

@@ -7,6 +7,9 @@ bridge is armed, no fault is latched and the last torque command is fresh. Rules
 - arming is refused with the reason when a fault is latched (reset first), when more than one node
   publishes torque_command (command conflict) or when no command arrived within ``command_timeout``
   (start the controller first);
+- a disarm (the operator's, or a command conflict's) and a latched fault *hold*: only an explicit arm
+  (the operator's: ``arm(..., explicit=True)``) arms again; an automatic arm (the virtual rig's
+  ``auto_arm``) is refused while held, so it arms only at start-up and after a command timeout;
 - command timeout: a sample more than ``command_timeout`` after the last command gives 0 V, sets
   ``watchdog_expired`` and disarms: commands resuming do not restart the motor, re-arming does. Checked
   at every sample, so 0 V is written within ``command_timeout`` + 1 period of the last command, and
@@ -117,6 +120,7 @@ class Supervisor:
         self.armed = False
         self.fault = ""
         self.watchdog_expired = False
+        self.held = False  # disarmed by the operator (or a fault): only an explicit arm arms again
         self._tau = 0.0
         self._t_command: float | None = None
 
@@ -127,8 +131,12 @@ class Supervisor:
             return
         self._tau, self._t_command = tau, now
 
-    def arm(self, now: float, publishers: int) -> None:
-        """Arm, or raise SafetyError saying why not."""
+    def arm(self, now: float, publishers: int, explicit: bool = True) -> None:
+        """Arm, or raise SafetyError saying why not. ``explicit``: the operator's request (else an
+        automatic one, refused while a disarm or a fault holds)."""
+        if self.held and not explicit:
+            raise SafetyError("held disarmed (an operator's disarm or a fault): only an explicit arm "
+                              "arms again")
         if self.fault:
             raise SafetyError(f"fault latched ({self.fault}): reset it first")
         if publishers > 1:
@@ -138,10 +146,11 @@ class Supervisor:
                 f"no torque_command within command_timeout = {self.limits.command_timeout:g} s: start the "
                 "controller first"
             )
-        self.armed, self.watchdog_expired = True, False
+        self.armed, self.watchdog_expired, self.held = True, False, False
 
     def disarm(self) -> None:
-        self.armed = False
+        """Disarm and hold (see the module docstring)."""
+        self.armed, self.held = False, True
 
     def reset(self, theta: float, tip: float) -> None:
         """Clear a latched fault if nothing is out of its limits now; else raise SafetyError."""
@@ -191,4 +200,4 @@ class Supervisor:
     def _latch(self, reason: str) -> None:
         if not self.fault:
             self.fault = reason
-        self.armed = False
+        self.armed, self.held = False, True
