@@ -41,11 +41,13 @@ from std_msgs.msg import Float64
 from flexlink.control.laws import (
     LAW_NAMES,
     LAW_PARAMS,
+    PUBLIC_NAMES,
     BumplessSwitch,
     ControlOutput,
     Law,
     check_law_params,
     make_law,
+    public_name,
 )
 from flexlink.control.state_observer import StateObserver
 from flexlink.errors import ControlError
@@ -68,7 +70,7 @@ from flexlink.ros.params import declare_specs
 from flexlink.ros.qos import CONTROL_QOS, INPUT_QOS
 from flexlink_msgs.msg import ControllerStatus, EsoEstimate, Reference
 
-ROS_NAME = {"lam": "lambda"}  # DESIGN.md names the parameter lambda, a Python keyword in the core
+ROS_NAME = PUBLIC_NAMES  # DESIGN.md names the parameter lambda, a Python keyword in the core
 
 
 def _law_specs() -> tuple[ParamSpec, ...]:
@@ -155,7 +157,8 @@ class ControllerNode(Node):
         newest_only(self.create_subscription(EsoEstimate, "eso/estimate", self._on_estimate, INPUT_QOS))
         newest_only(self.create_subscription(Reference, "reference", self._on_reference, INPUT_QOS))
         newest_only(self.create_subscription(JointState, "joint_states", self._on_state, INPUT_QOS))
-        gains = ", ".join(f"{k} = {v:g}" for k, v in self.law.params.items() if isinstance(v, float | int))
+        gains = ", ".join(f"{public_name(k)} = {v:g}" for k, v in self.law.params.items()
+                          if isinstance(v, float | int))
         self.get_logger().info(f"{self.law.name} law ({gains}); a torque_command per sample from "
                                f"{', '.join(self._names)}")
 

@@ -27,6 +27,7 @@ from flexlink.proc import install_signal_handlers
 from flexlink.progress import StatusLine, Ticker, eta_text
 from flexlink.ros.launcher import LAYOUTS
 
+UNSTABLE = 3  # flexlink stability's exit status when the certificate's verdict is unstable
 PROGRESS_TOPIC = "/joint_states"  # the tapped stream a lockstep launch's progress line reads
 
 
@@ -185,7 +186,7 @@ def cmd_stability(args: argparse.Namespace) -> int:
     config = RunConfig.from_values(args.law, args.preset, **parse_assignments(args.assignments))
     certificate = certify(config, args.delay)
     print(json.dumps(certificate.to_json()) if args.json else certificate.table())
-    return 0  # a report: the verdict is in the output, not in the exit code
+    return 0 if certificate.stable else UNSTABLE  # a script can gate on the verdict
 
 
 def cmd_run(args: argparse.Namespace) -> int:
@@ -672,7 +673,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="leave out the runs through the node graph (the Table V lockstep check, Fig. 12)")
     p.set_defaults(func=cmd_reproduce)
 
-    p = sub.add_parser("stability", help="closed-loop stability certificate of the linearised sampled loop")
+    p = sub.add_parser("stability", help="closed-loop stability certificate of the linearised sampled loop",
+                       epilog=f"exit status: 0 stable, {UNSTABLE} unstable, 2 refused input")
     _loop_arguments(p, "any arm, ESO or law parameter, and h, as for simulate, e.g. kf=20 zeta=0.03 phi=0.05")
     p.add_argument(
         "--delay", type=int, default=0, help="extra samples of computation delay (0: the batch loop's timing)"

@@ -24,7 +24,7 @@ from numpy.typing import NDArray
 
 from flexlink import metrics
 from flexlink.control import ESO, ESO_PARAMS, make_law
-from flexlink.control.laws import LAW_NAMES, LAW_PARAMS, b_hat, check_law_params
+from flexlink.control.laws import CORE_NAMES, LAW_NAMES, LAW_PARAMS, b_hat, check_law_params, public_name
 from flexlink.control.presets import PRESETS
 from flexlink.control.state_observer import StateObserver
 from flexlink.errors import ParameterError
@@ -79,11 +79,17 @@ class RunConfig:
     preset: str = "default"
 
     @classmethod
-    def from_values(cls, law: str = "robust_adrc", preset: str = "default", **values: Any) -> RunConfig:
+    def from_values(cls, law: str = "robust_adrc", preset: str = "default", /, **values: Any) -> RunConfig:
         """Route NAME=VALUE pairs to the arm, ESO, law, trajectory and run parameters and validate them.
 
-        Law parameters start from the named preset; a name that no group knows is refused.
+        Law parameters start from the named preset; a name that no group knows is refused. A law
+        parameter goes by its public name (``lambda``) or the core's keyword (``lam``).
         """
+        for name in ("law", "preset"):
+            if name in values:
+                raise ParameterError(f"{name}={values[name]!r}: the {name} is not a parameter; choose it "
+                                     f"with --{name} {values[name]} (flexlink simulate, stability)")
+        values = {CORE_NAMES.get(k, k): v for k, v in values.items()}
         if law not in LAW_PARAMS:
             raise ParameterError(f"law: unknown law {law!r}; known: {', '.join(LAWS)}")
         if preset not in PRESETS:
@@ -106,7 +112,7 @@ class RunConfig:
         for name, value in values.items():
             owners = [g for g in groups if name in names[g]]
             if not owners:
-                known = sorted(set().union(*names.values()))
+                known = sorted(public_name(n) for n in set().union(*names.values()))
                 raise ParameterError(f"unknown parameter {name!r} for law {law}; known: {', '.join(known)}")
             for g in owners:  # b0 is shared by the ESO and LADRC, and means the same in both
                 chosen[g][name] = value
@@ -229,7 +235,7 @@ def simulate(config: RunConfig, progress: Callable[[float], None] | None = None)
     )
 
 
-def run(law: str = "robust_adrc", preset: str = "default", progress: Callable[[float], None] | None = None,
+def run(law: str = "robust_adrc", preset: str = "default", /, progress: Callable[[float], None] | None = None,
         **values: Any) -> SimResult:
     """Validate NAME=VALUE pairs and simulate: ``run("ladrc", omega_c=20, duration=5)``."""
     return simulate(RunConfig.from_values(law, preset, **values), progress)

@@ -131,10 +131,14 @@ def test_param_cli_lists_gets_sets_and_refuses_on_a_running_node(ros_env, tmp_pa
         # an integer for a double parameter, as `ros2 param set controller Ks 2` sends it
         ok = param("set", "/controller", "Ks", "2")
         assert ok.returncode == 0 and "successful" in ok.stdout, ok.stderr
+        # refusals are bad input: exit 2 and the node's reason, the names it knows where a name was wrong
         refused = param("set", "/controller", "Ks", "-1")
-        assert refused.returncode == 1 and "Ks" in refused.stderr and "out of range" in refused.stderr
+        assert refused.returncode == 2 and "Ks" in refused.stderr and "out of range" in refused.stderr
         bad_law = param("set", "/controller", "law", "pid")
-        assert bad_law.returncode == 1 and "pid" in bad_law.stderr
+        assert bad_law.returncode == 2 and "pid" in bad_law.stderr
+        typo = param("set", "/controller", "ks", "20")
+        assert typo.returncode == 2 and "has no parameter 'ks' (did you mean Ks" in typo.stderr, typo.stderr
+        assert param("get", "/controller", "lamda").returncode == 2
         # describe as ros2 param describe: type, range, read-only
         ks = param("describe", "/controller", "Ks").stdout
         assert "Type: double" in ks and "Min value: 0.0" in ks and "Read only" not in ks
@@ -152,11 +156,15 @@ def test_param_cli_lists_gets_sets_and_refuses_on_a_running_node(ros_env, tmp_pa
         # a bad file changes nothing: all or none
         path.write_text("/controller:\n  ros__parameters:\n    Ks: 4.0\n    lambda: -1.0\n")
         refused = param("load", "/controller", str(path))
-        assert refused.returncode == 1 and "lambda" in refused.stderr and "nothing set" in refused.stderr
+        assert refused.returncode == 2 and "lambda" in refused.stderr and "nothing set" in refused.stderr
         assert param("get", "/controller", "Ks").stdout.strip() == "Double value is: 3.0"
+        path.write_text("/controller:\n  ros__parameters:\n    Ks: 4.0\n    lamda: 20.0\n")  # misspelt
+        misspelt = param("load", "/controller", str(path))
+        assert misspelt.returncode == 2 and "'lamda' (did you mean lambda" in misspelt.stderr, misspelt.stderr
+        assert "Traceback" not in misspelt.stderr and "nothing set" in misspelt.stderr
         path.write_text("/controller:\n  ros__parameters:\n    h: 0.002\n")
         fixed = param("load", "/controller", str(path))
-        assert fixed.returncode == 1 and "read-only parameter(s) h" in fixed.stderr
+        assert fixed.returncode == 2 and "read-only parameter(s) h" in fixed.stderr
     finally:
         node.kill()
 

@@ -70,6 +70,33 @@ def test_simulate_refuses_bad_values_with_exit_2(capsys):
     assert code == 2 and out == "" and "Ks" in err
 
 
+@pytest.mark.parametrize("argv, option", [
+    (("simulate", "law=ladrc"), "--law ladrc"),
+    (("simulate", "preset=paper"), "--preset paper"),
+    (("stability", "law=ladrc"), "--law ladrc"),
+])
+def test_an_option_given_as_a_parameter_is_refused_naming_the_option(capsys, argv, option):
+    code, out, err = run_cli(capsys, *argv)
+    assert code == 2 and out == "" and option in err and "Traceback" not in err
+
+
+def test_lambda_is_the_parameters_name_everywhere(capsys):
+    """The ROS parameter, simulate and stability take lambda (the core's keyword is lam, a Python keyword
+    forbidding the name); an unknown name lists lambda among the known ones."""
+    _, by_lambda, _ = run_cli(capsys, "simulate", "--duration", "0.5", "--json", "lambda=20")
+    _, by_lam, _ = run_cli(capsys, "simulate", "--duration", "0.5", "--json", "lam=20")
+    _, default, _ = run_cli(capsys, "simulate", "--duration", "0.5", "--json")
+    assert json.loads(by_lambda) == json.loads(by_lam) != json.loads(default)
+    code, _, err = run_cli(capsys, "simulate", "lamda=20")
+    assert code == 2 and "lambda," in err and " lam," not in err
+
+
+def test_stability_exits_3_on_an_unstable_verdict(capsys):
+    stable, _, _ = run_cli(capsys, "stability", "--json")
+    unstable, out, _ = run_cli(capsys, "stability", "--preset", "paper", "--json")  # A2 fails (README)
+    assert (stable, unstable) == (0, 3) and json.loads(out)["stable"] is False
+
+
 def test_installed_entry_point_runs():
     exe = Path(sys.executable).with_name("flexlink")
     assert exe.exists(), "make setup installs the flexlink command into the venv"

@@ -19,6 +19,16 @@ from flexlink.errors import ControlError, ParameterError
 from flexlink.params import ParamSpec, validate
 from flexlink.trajectory import RefSample
 
+# the name users, ROS and the CLI know a law parameter by, where the core's differs: DESIGN.md's lambda is a
+# Python keyword, so the core's keyword argument is lam
+PUBLIC_NAMES = {"lam": "lambda"}
+CORE_NAMES = {v: k for k, v in PUBLIC_NAMES.items()}
+
+
+def public_name(name: str) -> str:
+    """The name users and ROS know the law parameter ``name`` by (lam -> lambda)."""
+    return PUBLIC_NAMES.get(name, name)
+
 HubDynamics = Callable[[Sequence[float], Sequence[float]], tuple[float, float]]
 """(q, dq) -> (M_r*, h_r) of the reduced hub equation M_r* ddq_r + h_r = tau
 (eq. 10: h_r = C_r* + K_f* q_f)."""

@@ -7,6 +7,7 @@ array, anything else a string.
 
 from __future__ import annotations
 
+import difflib
 import time
 from collections.abc import Callable, Mapping
 from typing import Any, TextIO
@@ -38,7 +39,22 @@ _TYPE_NAMES = {
 
 
 class ParamError(FlexlinkError):
-    """The node did not answer, or refused the request; the message says which and why."""
+    """The node did not answer; the message says which request."""
+
+
+class ParamRefused(ParamError, ParameterError):
+    """The node refused the request (an undeclared name, a value out of range): bad input, exit 2."""
+
+
+def _unknown(names: list[str], declared: list[str], remote: str) -> str:
+    """Which of ``names`` ``remote`` does not declare, with the declared names that look like them."""
+    parts = []
+    for name in names:
+        same = [d for d in declared if d.lower() == name.lower()]  # a wrong case first: ks -> Ks
+        like = difflib.get_close_matches(name, declared, n=3, cutoff=0.5)
+        close = same + [d for d in like if d not in same]
+        parts.append(f"{name!r}" + (f" (did you mean {', '.join(close)}?)" if close else ""))
+    return f"{remote} has no parameter {', '.join(parts)}; it has: {', '.join(declared)}"
 
 
 class ParamClient:
@@ -98,7 +114,10 @@ class ParamClient:
         """(type name, value) of parameter ``name``."""
         values = self._result(lambda: self._client.get_parameters([name]), "get_parameters").values
         if not values or values[0].type == 0:
-            raise ParamError(f"parameter {name!r} is not set on {self.remote!r}")
+            declared = self.list()
+            if name not in declared:
+                raise ParamRefused(_unknown([name], declared, self.remote))
+            raise ParamRefused(f"parameter {name!r} is not set on {self.remote!r}")
         return _TYPE_NAMES.get(values[0].type, str(values[0].type)), parameter_value_to_python(values[0])
 
     def descriptors(self, names: list[str]) -> list[Any]:
@@ -108,9 +127,10 @@ class ParamClient:
 
     def describe(self, name: str) -> str:
         """What `ros2 param describe` prints: type, description, constraints (range, read-only)."""
+        declared = self.list()
+        if name not in declared:
+            raise ParamRefused(_unknown([name], declared, self.remote))
         d = self.descriptors([name])[0]
-        if d.type == 0:
-            raise ParamError(f"parameter {name!r} is not declared on {self.remote!r}")
         lines = [
             f"Parameter name: {name}",
             f"  Type: {_TYPE_NAMES.get(d.type, str(d.type)).lower()}",
@@ -157,15 +177,16 @@ class ParamClient:
             raise ParamError(f"{source}: no '{self.remote}: ros__parameters:' (or '/**') section")
         wanted = _flatten(data[keys[0]]["ros__parameters"] or {})
         names = sorted(wanted)
-        described = dict(zip(names, self.descriptors(names), strict=True))
-        unknown = [n for n in names if described[n].type == 0]
+        declared = self.list()
+        unknown = [n for n in names if n not in declared]
         if unknown:
-            raise ParamError(f"{source}: {self.remote} has no parameter(s) {', '.join(unknown)}; nothing set")
+            raise ParamRefused(f"{source}: {_unknown(unknown, declared, self.remote)}; nothing set")
+        described = dict(zip(names, self.descriptors(names), strict=True))
         current = self.values(names)
         fixed = [n for n in names if described[n].read_only]
         changed = [n for n in fixed if current.get(n) != wanted[n]]
         if changed:
-            raise ParamError(
+            raise ParamRefused(
                 f"{source}: read-only parameter(s) {', '.join(changed)} differ from the node's "
                 "(set at start-up only); nothing set"
             )
@@ -174,16 +195,19 @@ class ParamClient:
             lambda: self._client.set_parameters_atomically(todo), "set_parameters_atomically"
         )
         if not result.result.successful:
-            raise ParamError(f"{source}: refused by {self.remote}: {result.result.reason}; nothing set")
+            raise ParamRefused(f"{source}: refused by {self.remote}: {result.result.reason}; nothing set")
         return [p.name for p in todo]
 
     def set(self, name: str, text: str) -> None:
         """Set ``name`` from its command-line text; a refusal raises ParamError with the node's reason."""
+        declared = self.list()
+        if name not in declared:
+            raise ParamRefused(f"setting {name}: {_unknown([name], declared, self.remote)}")
         value = get_parameter_value(text)
         param = Parameter(name=name, value=parameter_value_to_python(value))
         result = self._result(lambda: self._client.set_parameters([param]), "set_parameters").results[0]
         if not result.successful:
-            raise ParamError(
+            raise ParamRefused(
                 f"setting {name} on {self.remote!r} failed: {result.reason or 'no reason given'}"
             )
 
