@@ -240,7 +240,7 @@ def cmd_launch(args: argparse.Namespace) -> int:
                          "--plant", graph.plant]
     ticker = None
     try:
-        observers = int(monitor is not None) + int(recorder is not None and recorder.counts_on_dds)
+        observers = int(monitor is not None) + int(recorder is not None)
         only = [n for n in (args.only or "").split(",") if n]
         ticker = _launch_progress(status, args.duration, tap if mode == "lockstep" and simulated else None)
         with Launch(graph, mode, args.duration, observers=observers, layout=args.layout, only=only,

@@ -81,8 +81,8 @@ def test_launch_record_counts_and_reports_no_loss(ros_env, tmp_path):
 
 def test_a_bag_from_the_tap_decodes_to_the_bag_over_dds_of_the_same_run(ros_env, tmp_path, monkeypatch):
     """The launch's recorder takes the per-sample topics from the shared-memory tap; a second recorder of the
-    same lockstep run subscribes to them over DDS (the plant counts it among its subscribers, so it hears
-    every sample): both bags hold the same messages, and the tapped one's log times are publish times."""
+    same lockstep run subscribes to them over DDS (the plant counts both among its subscribers, so each
+    hears every sample): both bags hold the same messages."""
     from flexlink.bag import SYSTEM_TOPICS, plant_topics
     from flexlink.ros.launcher import Launch, load_graph
     from flexlink.ros.recorder import Recorder, message_class
@@ -95,9 +95,8 @@ def test_a_bag_from_the_tap_decodes_to_the_bag_over_dds_of_the_same_run(ros_env,
     tap = create(tapped_topics(topics, RECORDED_ROLES), directory=str(tmp_path))
     tapped = Recorder(tmp_path / "tap", topics, gate=True, tap=tap)
     dds = Recorder(tmp_path / "dds", topics, gate=True)
-    assert not tapped.counts_on_dds and dds.counts_on_dds
     try:
-        with Launch(load_graph("sim_robust_adrc"), "lockstep", 1.0, observers=1, env={TAP_ENV: str(tap)},
+        with Launch(load_graph("sim_robust_adrc"), "lockstep", 1.0, observers=2, env={TAP_ENV: str(tap)},
                     out=open(os.devnull, "w")) as launch:  # noqa: SIM115 - closed with the process
             assert launch.wait(timeout=300).returncode == 0
     finally:

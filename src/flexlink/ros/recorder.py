@@ -22,7 +22,9 @@ writes each sample to shared memory (a few microseconds) instead of delivering i
 process over DDS. The bag is the same: every sample, the publisher's CDR rebuilt from the template and the
 values (flexlink.ros.tap.TapReader), log times the publish times. A stream its writer found untappable is
 subscribed instead. Samples the recorder fell too far behind to read (more than the tap's 8 s ring) are
-counted and reported as missing.
+counted and reported as missing. With ``gate``, such a recorder still subscribes to joint_states over DDS
+until time has started (the plant counts it among its ``min_subscribers``, so time starts only once the
+recorder's DDS readers, /rosout's among them, have discovered the graph), and only then drops it.
 """
 
 from __future__ import annotations
@@ -35,7 +37,8 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from rclpy.qos import DurabilityPolicy, QoSProfile
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.subscription import Subscription
 from rosbags.rosbag2.metadata import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 
 from flexlink.bag import BagWriter, Topic
@@ -153,18 +156,26 @@ class Recorder(ObserverNode):
             if name not in held and self.node.resolve_topic_name(name) not in self._from_tap:
                 self._subscribe(name, msgtype)
         self._closed = False
+        self._gate: Subscription | None = None
+        tapped_states = [n for n in topics if graph_role(n) == "joint_states"
+                         and self.node.resolve_topic_name(n) in self._from_tap]
+        if gate and tapped_states:  # counted by the plant until time starts; best effort, nothing kept
+            self._gate = self.node.create_subscription(
+                message_class(topics[tapped_states[0]]), tapped_states[0], lambda _: None,
+                QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT), raw=True)
         if self._from_tap:
-            self.node.create_timer(TAP_POLL, self.poll_tap)
+            self.node.create_timer(TAP_POLL, self._on_tap_timer)
         if held:
             graph = [s for t, s in self._subscriptions.items() if graph_role(t) in GATED or t == "/clock"]
             self.when_matched(graph, lambda: [self._subscribe(n, m) for n, m in held.items()])
         self.start()
 
-    @property
-    def counts_on_dds(self) -> bool:
-        """The recorder is a DDS subscriber of joint_states (a plant counts it among ``min_subscribers``);
-        from a tap it is not, and needs not be: the tap holds every sample from the first."""
-        return not any(graph_role(t) == "joint_states" for t in self._from_tap)
+    def _on_tap_timer(self) -> None:
+        self.poll_tap()
+        if self._gate is not None and any(
+                graph_role(t) == "joint_states" and self._writer.counts.get(t) for t in self._from_tap):
+            self.node.destroy_subscription(self._gate)  # time has started: the tap has the samples
+            self._gate = None
 
     def _track(self, resolved: str) -> None:
         self._distinct[resolved] = 0
