@@ -32,6 +32,8 @@ def messages(bag: Path, topics: set[str]) -> dict[str, list[bytes]]:
     try:
         out: dict[str, list[bytes]] = {t: [] for t in topics}
         conns = [c for c in reader.connections if c.topic in topics]
+        if not conns:  # rosbags reads every topic when given none
+            return out
         for conn, _, data in reader.messages(connections=conns):
             out[conn.topic].append(bytes(data))
         return out
