@@ -16,8 +16,7 @@ from pathlib import Path
 
 from flexlink.control import ESO_PARAMS
 from flexlink.params import ParamSpec
-from flexlink.trajectory import TRAJECTORY_PARAMS
-from flexlink_control import controller_node, eso_node
+from flexlink_control import controller_node, eso_node, trajectory_node
 from flexlink_hw import bridge_node
 from flexlink_sim import plant_node
 
@@ -25,9 +24,9 @@ DOC = Path(__file__).resolve().parents[1] / "docs" / "nodes.md"
 
 NODES: dict[str, tuple[tuple[ParamSpec, ...], Iterable[str]]] = {
     "plant": (plant_node.PLANT_PARAMS, plant_node.READ_ONLY),
-    "eso": (ESO_PARAMS, eso_node.READ_ONLY),
+    "eso": (ESO_PARAMS + eso_node.NODE_PARAMS, eso_node.READ_ONLY),
     "controller": (controller_node.CONTROLLER_PARAMS, controller_node.READ_ONLY),
-    "trajectory": (TRAJECTORY_PARAMS, ()),
+    "trajectory": (trajectory_node.NODE_PARAMS, ()),
     "hardware_bridge": (bridge_node.BRIDGE_PARAMS, bridge_node.READ_ONLY),
 }
 

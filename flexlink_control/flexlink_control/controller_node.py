@@ -68,6 +68,7 @@ from flexlink.ros.executor import newest_only
 from flexlink.ros.node_main import run_node
 from flexlink.ros.params import declare_specs
 from flexlink.ros.qos import CONTROL_QOS, INPUT_QOS
+from flexlink.timeline import MAX_GAP, Refusals, TimeLine
 from flexlink_msgs.msg import ControllerStatus, EsoEstimate, Reference
 
 ROS_NAME = PUBLIC_NAMES  # DESIGN.md names the parameter lambda, a Python keyword in the core
@@ -92,6 +93,7 @@ CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (
               low=0.0, low_open=True),
     ParamSpec("stale_timeout", 0.05, "a needed input older than this makes the controller command zero "
               "torque (keep it several control periods long)", "s", low=0.0, low_open=True),
+    MAX_GAP,
     *(dataclasses.replace(s, name=f"model.{s.name}", description=f"controller's arm model: {s.description}")
       for s in ARM_PARAMS),
 )
@@ -149,6 +151,8 @@ class ControllerNode(Node):
         self._mismatch_ns = -1
         self._inputs: dict[str, tuple | None] = {"estimate": None, "reference": None, "joint_states": None}
         self._done_ns = -1  # newest stamp a command was published for
+        self._line: TimeLine[tuple] = TimeLine(seconds_to_ns(self.p["max_gap"]))  # the states' stamps
+        self._refusals = Refusals(self.get_logger().warning, "input")
         self._cmd_pub = self.create_publisher(Float64, "torque_command", CONTROL_QOS)
         self._status_pub = self.create_publisher(ControllerStatus, "controller/status", CONTROL_QOS)
         # newest sample of each input: a controller that fell behind answers the present, at the newest stamp
@@ -170,6 +174,7 @@ class ControllerNode(Node):
         return make_law(law, **law_values(law, values), **extra)
 
     def _apply(self, changes: dict, merged: dict) -> None:
+        self._line.max_gap_ns = seconds_to_ns(merged["max_gap"])
         model = self.model
         if any(name.startswith("model.") for name in changes):
             model = ArmModel(_arm(merged), basis=self._basis)
@@ -199,12 +204,33 @@ class ControllerNode(Node):
         self._accept("joint_states", msg.header.stamp, joint_sample, msg)
 
     def _accept(self, name: str, stamp, convert, msg) -> None:
+        """Take one input sample if it is well-formed and its stamp fits the node's time line (the states'
+        stamps: flexlink.timeline; an estimate or reference stamped beyond the next state answers none)."""
+        ns = to_ns(stamp)
         try:
-            self._inputs[name] = (to_ns(stamp), convert(msg))
+            value = convert(msg)
         except MessageError as err:
-            self.get_logger().warning(f"ignored {name}: {err}", throttle_duration_sec=1.0)
+            self._refusals.refuse(f"{name}: {err}")
             return
-        self._step(name == "joint_states")
+        if name != "joint_states":
+            if self._line.ahead(ns):
+                self._refusals.refuse(f"{name} stamped {ns * 1e-9:.6f} s, beyond the newest state "
+                                      f"({self._line.last_ns * 1e-9:.6f} s) by more than max_gap")
+                return
+            self._inputs[name] = (ns, value)
+            self._step(False)
+            return
+        offer = self._line.offer(ns, (ns, value))
+        for reason in offer.refused:
+            self._refusals.refuse(f"{name}: {reason}")
+        for entry in offer.use:
+            self._inputs[name] = entry
+            self._step(True)
+
+    @property
+    def rejected(self) -> int:
+        """Input samples refused so far (malformed, or stamped off the time line)."""
+        return self._refusals.count
 
     def _needed(self) -> list[tuple[str, tuple | None]]:
         return [(n, self._inputs[n]) for n in self._names]

@@ -6,13 +6,12 @@ at the sample. The observer starts at the first sample's measured angle.
 
 Gaps: the observer advances by the stamp difference, in whole periods h counted from the first sample's
 stamp (ESO.update with ``periods``: the gap's own discretisation), so a sample lost, or a period the plant
-integrated without publishing (an overrun), does not put its model of time off by a period. A stamp more
-than ``max_gap`` after the last one is held until the next sample tells what it was: a next sample on the
-old time base shows it a bad stamp (refused: one far-future stamp cannot move the observer's time base
-ahead of every later sample); a next sample within ``max_gap`` after it shows that time really moved on
-(a starved realtime plant stalled 0.144 s on CI), and both are used: the gap is bridged by the gap's own
-discretisation, the state kept, or, beyond ``RESTART_GAP`` (a restarted plant), the observer restarts at the
-measured angle. (Before, ten refusals in a row restarted it: 10 ms without estimates, then a bump.)
+integrated without publishing (an overrun), does not put its model of time off by a period. Stamps are
+judged on the node's time line (flexlink.timeline, ``max_gap``): a stamp more than ``max_gap`` after the
+last one is held until the next sample tells what it was, a bad stamp (refused: one far-future stamp cannot
+move the observer's time base ahead of every later sample) or a real gap (a starved realtime plant stalled
+0.144 s on CI): then both are used, the gap bridged by the gap's own discretisation, the state kept, or,
+beyond ``RESTART_GAP`` (a restarted plant), the observer restarts at the measured angle.
 
 Bad input: a JointState with wrong names or lengths, non-finite values or a stamp older than the last
 one is rejected (counted, throttled warning; the estimate is unchanged and nothing is published). A
@@ -28,18 +27,14 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from flexlink.control import ESO, ESO_PARAMS
-from flexlink.params import ParamSpec
 from flexlink.ros.convert import JointSample, MessageError, eso_estimate, joint_sample, seconds_to_ns
 from flexlink.ros.node_main import run_node
 from flexlink.ros.params import declare_specs
 from flexlink.ros.qos import CONTROL_QOS, INPUT_QOS
+from flexlink.timeline import MAX_GAP, Refusals, TimeLine
 from flexlink_msgs.msg import EsoEstimate
 
-NODE_PARAMS = (
-    ParamSpec("max_gap", 0.1, "a sample stamped more than this after the last one is held: refused as a "
-              "bad stamp unless the next sample follows it (then the gap is bridged)", "s", low=0.0,
-              low_open=True),
-)
+NODE_PARAMS = (MAX_GAP,)
 READ_ONLY = ("h",)
 RESTART_GAP = 1.0  # s: a confirmed gap longer than this restarts the observer at the measured angle
 
@@ -49,9 +44,9 @@ class EsoNode(Node):
         super().__init__("eso", **kwargs)
         self.p = declare_specs(self, ESO_PARAMS + NODE_PARAMS, read_only=READ_ONLY, apply=self._retune)
         self.eso: ESO | None = None
-        self.rejected = 0
+        self._refusals = Refusals(self.get_logger().warning, "joint_states")
         self.gaps = 0  # samples that came more than one period after the last
-        self._held: JointSample | None = None  # a sample beyond max_gap, until the next one tells
+        self._line: TimeLine[JointSample] = TimeLine(seconds_to_ns(self.p["max_gap"]))
         self._h_ns = seconds_to_ns(self.p["h"])
         self._origin_ns = 0  # stamp of the sample the observer started at
         self._k = 0  # index of the last sample on that time base
@@ -63,6 +58,7 @@ class EsoNode(Node):
                                f"{self.p['h']:g} s; starts at the first joint_states' hub angle")
 
     def _retune(self, changes: dict, merged: dict) -> None:
+        self._line.max_gap_ns = seconds_to_ns(merged["max_gap"])
         if self.eso is not None:
             self.eso.retune(omega0=merged["omega0"], b0=merged["b0"])
 
@@ -72,17 +68,14 @@ class EsoNode(Node):
         except MessageError as err:
             self._reject(str(err))
             return
-        if s.ns == self._last_ns:
+        offer = self._line.offer(s.ns, s)
+        for reason in offer.refused:
+            self._reject(reason)
+        if offer.duplicate and self._last is not None:
             self._pub.publish(self._last)
-            return
-        if s.ns < self._last_ns:
-            self._reject(f"time went backwards: stamp {s.ns * 1e-9:.6f} s after {self._last_ns * 1e-9:.6f} s")
-            return
-        max_gap = seconds_to_ns(self.p["max_gap"])
-        held, self._held = self._held, None
-        if held is not None:
-            if 0 < s.ns - held.ns <= max_gap:  # on the held sample's time base: time moved on
-                gap = (held.ns - self._last_ns) * 1e-9
+        for sample in offer.use:
+            gap = (sample.ns - self._last_ns) * 1e-9
+            if self._last is not None and gap > self.p["max_gap"]:  # a held sample the next one confirmed
                 if gap > RESTART_GAP:
                     self.get_logger().warning(f"samples resumed {gap:.3f} s after the last: the observer "
                                               f"restarts at the measured angle")
@@ -90,16 +83,7 @@ class EsoNode(Node):
                 else:
                     self.get_logger().warning(f"a gap of {gap:.3f} s in joint_states (beyond max_gap = "
                                               f"{self.p['max_gap']:g} s): bridged", throttle_duration_sec=1.0)
-                self._use(held)
-            else:
-                ahead = (held.ns - self._last_ns) * 1e-9
-                self._reject(f"stamp {held.ns * 1e-9:.6f} s was {ahead:.3f} s after the last "
-                             f"({self._last_ns * 1e-9:.6f} s), beyond max_gap = {self.p['max_gap']:g} s, "
-                             f"and the next sample is not after it")
-        if self.eso is not None and s.ns - self._last_ns > max_gap:
-            self._held = s  # a bad stamp or a real gap: the next sample tells
-            return
-        self._use(s)
+            self._use(sample)
 
     def _use(self, s: JointSample) -> None:
         """Advance the observer to sample ``s`` (started at it if it has no state) and publish."""
@@ -117,9 +101,12 @@ class EsoNode(Node):
         self._pub.publish(self._last)
 
     def _reject(self, reason: str) -> None:
-        self.rejected += 1
-        self.get_logger().warning(f"rejected joint_states ({self.rejected} so far): {reason}",
-                                  throttle_duration_sec=1.0)
+        self._refusals.refuse(reason)
+
+    @property
+    def rejected(self) -> int:
+        """joint_states samples refused so far (malformed, or stamped off the time line)."""
+        return self._refusals.count
 
 
 def main(args: list[str] | None = None) -> None:

@@ -6,7 +6,9 @@ state with the identical stamp (which is how it pairs inputs), needs no use_sim_
 behind the hardware bridge, which publishes no /clock. Only the stamp is read; the state arrives as the
 plant's own message object inside a container (flexlink.ros.intra), so the subscription is typed.
 The profile's time origin is the first state's stamp (0 in lockstep; the system time of the first sample
-in realtime and on hardware), so ``t0`` delays the move relative to the first sample.
+in realtime and on hardware), so ``t0`` delays the move relative to the first sample. Stamps are judged on
+the node's time line (flexlink.timeline, ``max_gap``): a state stamped far ahead (a foreign publisher's) is
+answered only if the next state follows it, one before the last never, a repeated one again.
 A parameter change rebuilds the profile from the next sample (changing a target in the middle of a move
 makes the reference jump; start a new move with ``t0``).
 """
@@ -18,13 +20,15 @@ import sys
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from flexlink.ros.convert import ns_to_seconds, reference, to_ns
+from flexlink.ros.convert import ns_to_seconds, reference, seconds_to_ns, to_ns
 from flexlink.ros.node_main import run_node
 from flexlink.ros.params import declare_specs
 from flexlink.ros.qos import CONTROL_QOS, INPUT_QOS
+from flexlink.timeline import MAX_GAP, Refusals, TimeLine
 from flexlink.trajectory import TRAJECTORY_PARAMS, make_trajectory
 from flexlink_msgs.msg import Reference
 
+NODE_PARAMS = TRAJECTORY_PARAMS + (MAX_GAP,)  # the profile's, and the time line's
 PROFILE_KEYS = {  # the parameters each profile uses, for the start-up line
     "quintic": ("q0", "q1", "T", "t0"),
     "step": ("q0", "q1", "omega_p", "t0"),
@@ -35,23 +39,39 @@ PROFILE_KEYS = {  # the parameters each profile uses, for the start-up line
 class TrajectoryNode(Node):
     def __init__(self, **kwargs) -> None:
         super().__init__("trajectory", **kwargs)
-        self.p = declare_specs(self, TRAJECTORY_PARAMS, apply=self._rebuild)
-        self.profile = make_trajectory(**self.p)
+        self.p = declare_specs(self, NODE_PARAMS, apply=self._rebuild)
+        self.profile = make_trajectory(**self._profile_values(self.p))
         self._origin_ns: int | None = None
+        self._line: TimeLine[int] = TimeLine(seconds_to_ns(self.p["max_gap"]))
+        self._refusals = Refusals(self.get_logger().warning, "joint_states")
         self._pub = self.create_publisher(Reference, "reference", CONTROL_QOS)
         self.create_subscription(JointState, "joint_states", self._on_state, INPUT_QOS)
         shown = ", ".join(f"{k} = {self.p[k]:g}" for k in PROFILE_KEYS[self.p["profile"]])
         self.get_logger().info(f"{self.p['profile']} reference ({shown}); its time 0 is the first "
                                "joint_states")
 
+    @staticmethod
+    def _profile_values(values: dict) -> dict:
+        return {k: v for k, v in values.items() if k != MAX_GAP.name}
+
     def _rebuild(self, changes: dict, merged: dict) -> None:
-        self.profile = make_trajectory(**merged)
+        self.profile = make_trajectory(**self._profile_values(merged))
+        self._line.max_gap_ns = seconds_to_ns(merged["max_gap"])
+
+    @property
+    def rejected(self) -> int:
+        """States refused for their stamp so far."""
+        return self._refusals.count
 
     def _on_state(self, msg: JointState) -> None:
         ns = to_ns(msg.header.stamp)
-        if self._origin_ns is None:
-            self._origin_ns = ns
-        self._pub.publish(reference(ns, self.profile.sample(ns_to_seconds(ns - self._origin_ns))))
+        offer = self._line.offer(ns, ns)
+        for reason in offer.refused:
+            self._refusals.refuse(reason)
+        for t in offer.use + ([ns] if offer.duplicate else []):
+            if self._origin_ns is None:
+                self._origin_ns = t
+            self._pub.publish(reference(t, self.profile.sample(ns_to_seconds(t - self._origin_ns))))
 
 
 def main(args: list[str] | None = None) -> None:

@@ -217,3 +217,23 @@ def test_with_kf_the_law_pairs_the_state_too_and_uses_its_modal_coordinates(ros)
     expected = make_law("robust_adrc", kf=20.0, coupling=model.coupling).compute(REF, EST, Q, DQ)
     assert to_ns(status.header.stamp) == 5 * MS and status.tau == expected.tau and status.s == expected.s
     assert status.tau != make_law("robust_adrc", kf=0.0).compute(REF, EST).tau
+
+
+def test_one_state_stamped_an_hour_ahead_costs_no_command_after_it(ctl):
+    """A foreign publisher's joint_states (and a reference) stamped an hour ahead: refused on the node's
+    time line (flexlink.timeline), so the next samples are answered by the law, not with zero torque (it
+    took the far stamp as "now" and every later input as an hour stale, for the rest of the run)."""
+    node, io = ctl
+    expected = make_law("robust_adrc", kf=0.0).compute(REF, EST)
+    io.send(1 * MS)
+    assert io.status_number(1).tau == expected.tau
+    hour = 3_600_000 * MS
+    io.send(hour, est=None)  # the hostile state and a reference answering it
+    io.ros.wait_for(lambda: node.rejected >= 1, what="the far reference refused")  # the state is held
+    answered = []
+    for k in range(2, 6):
+        io.send(k * MS)
+        answered.append(io.status_number(k))
+    assert [to_ns(s.header.stamp) for s in answered] == [k * MS for k in range(2, 6)]
+    assert all(s.tau == expected.tau and not s.stale for s in answered)
+    assert node.rejected >= 2 and node.stale_count == 0  # the state and its reference, nothing stale

@@ -27,6 +27,27 @@ def test_references_follow_the_state_stamps_from_the_first_one(ros):
         assert (ref.position, ref.velocity, ref.acceleration) == profile.sample(k * 1e-3)
 
 
+def test_a_state_stamped_far_ahead_or_behind_gets_no_reference_and_moves_nothing(ros):
+    refs = ros.recorder(Reference, "reference")
+    pub = ros.publisher(JointState, "joint_states")
+    node = ros.node(TrajectoryNode, profile="quintic", q1=1.0, T=0.01)
+    ros.wait_for(lambda: pub.get_subscription_count() >= 1 and refs.sub.get_publisher_count() >= 1)
+    profile = make_trajectory(profile="quintic", q1=1.0, T=0.01)
+
+    def state(ns: int) -> None:
+        pub.publish(joint_state(ns, ["hub", "mode1"], [0.0, 0.0], [0.0, 0.0], 0.0))
+
+    # one an hour ahead (held, then refused when the next is back on the line), one behind
+    for ns in (0, 1, 3_600_000, 2, 1, 3):
+        state(START_NS + ns * 1_000_000)
+    ros.wait_for(lambda: len(refs) >= 4, what="4 references")
+    ros.wait_for(lambda: node.rejected == 2, what="2 refusals")
+    got = refs.snapshot()
+    assert [to_ns(r.header.stamp) - START_NS for r in got] == [k * 1_000_000 for k in range(4)]
+    assert [(r.position, r.velocity, r.acceleration) for r in got] == [profile.sample(k * 1e-3)
+                                                                        for k in range(4)]
+
+
 def test_a_changed_target_acts_at_the_next_sample(ros):
     refs = ros.recorder(Reference, "reference")
     pub = ros.publisher(JointState, "joint_states")

@@ -1,0 +1,102 @@
+"""A node's time line: which sample stamps it takes, so that no single message can move its idea of "now".
+
+The loop's samples (joint_states) carry their sample time. A node accepts a sample whose stamp comes after
+the last one it accepted, by at most ``max_gap``; the first sample starts the line. A stamp equal to the
+last is a duplicate (the plant re-sends state 0 until the loop closes); one before it is refused. A stamp
+more than ``max_gap`` ahead is *held*: a bad stamp (a foreign publisher's sample stamped an hour ahead) and
+a real gap (a stalled plant) look alike until the next sample, which tells them apart. If the next sample
+follows the held one (within ``max_gap``), time really moved on and both are used, in order; otherwise the
+held one is refused and the next is judged against the old line. A refused sample changes nothing: not the
+last stamp, not the time origin. So whatever one message holds, it changes the loop for at most the sample
+it came with (docs/nodes.md, "Time lines").
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Generic, TypeVar
+
+from flexlink.params import ParamSpec
+
+T = TypeVar("T")
+
+MAX_GAP = ParamSpec("max_gap", 0.1, "a sample stamped more than this after the last one is held: refused as "
+                    "a bad stamp unless the next sample follows it (then the gap is bridged)", "s", low=0.0,
+                    low_open=True)
+
+
+@dataclass
+class Offer(Generic[T]):
+    """What one offered sample gives: the samples to use now (in order), the reasons of those refused,
+    and whether it repeats the last accepted stamp."""
+
+    use: list[T] = field(default_factory=list)
+    refused: list[str] = field(default_factory=list)
+    duplicate: bool = False
+
+
+class TimeLine(Generic[T]):
+    """The accepted stamps [ns] of one input (see the module docstring); ``T`` is what the caller keeps
+    with a stamp (the decoded sample)."""
+
+    def __init__(self, max_gap_ns: int) -> None:
+        self.max_gap_ns = max_gap_ns
+        self.last_ns: int | None = None  # the newest accepted stamp
+        self._held: tuple[int, T] | None = None
+
+    def offer(self, ns: int, item: T) -> Offer[T]:
+        """Judge the sample stamped ``ns``; ``item`` comes back in :attr:`Offer.use` when it is taken."""
+        out: Offer[T] = Offer()
+        held, self._held = self._held, None
+        if held is not None:
+            held_ns, held_item = held
+            if 0 < ns - held_ns <= self.max_gap_ns:  # the next one follows it: time moved on
+                self.last_ns = held_ns
+                out.use.append(held_item)
+            else:
+                last = self.last_ns
+                assert last is not None  # a sample is held only behind an accepted one
+                out.refused.append(
+                    f"stamp {held_ns * 1e-9:.6f} s was {(held_ns - last) * 1e-9:.3f} s after the last "
+                    f"({last * 1e-9:.6f} s), beyond max_gap = {self.max_gap_ns * 1e-9:g} s, and the next "
+                    "sample is not after it")
+        last = self.last_ns
+        if last is None or 0 < ns - last <= self.max_gap_ns:
+            self.last_ns = ns
+            out.use.append(item)
+        elif ns == last:
+            out.duplicate = True
+        elif ns < last:
+            out.refused.append(f"time went backwards: stamp {ns * 1e-9:.6f} s after {last * 1e-9:.6f} s")
+        else:
+            self._held = (ns, item)  # a bad stamp or a real gap: the next sample tells
+        return out
+
+    def ahead(self, ns: int) -> bool:
+        """``ns`` is beyond the line's next sample (more than ``max_gap`` after its last stamp): an input
+        stamped there answers no sample this node has (a reference or an estimate of a bad stamp)."""
+        return self.last_ns is not None and ns - self.last_ns > self.max_gap_ns
+
+
+class Refusals:
+    """Refused inputs, counted, and said at most once per ``period`` s (the count since, and the latest
+    reason): a flood of bad messages must not cost the loop a log call each (rclpy's throttled logging
+    costs about 0.4 ms a call even when it prints nothing)."""
+
+    def __init__(self, say: Callable[[str], None], what: str, period: float = 1.0) -> None:
+        self._say, self._what, self._period = say, what, period
+        self.count = 0
+        self._since = 0  # refusals not yet said
+        self._next = 0.0
+
+    def refuse(self, reason: str) -> None:
+        self.count += 1
+        self._since += 1
+        now = time.monotonic()
+        if now >= self._next:
+            self._next = now + self._period
+            more = f" ({self._since} since the last report, {self.count} in all)" if self.count > 1 else ""
+            self._say(f"rejected {self._what}{more}: {reason}")
+            self._since = 0
