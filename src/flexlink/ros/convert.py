@@ -15,6 +15,7 @@ import math
 import struct
 from array import array
 from collections.abc import Sequence
+from functools import cache
 from typing import Any, NamedTuple, TypeVar
 
 from builtin_interfaces.msg import Time
@@ -37,7 +38,12 @@ class MessageError(FlexlinkError):
 
 def joint_names(modes: int) -> list[str]:
     """``['hub', 'mode1', ..., 'mode<modes>']``."""
-    return ["hub"] + [f"mode{i}" for i in range(1, modes + 1)]
+    return list(_joint_names(modes))
+
+
+@cache
+def _joint_names(modes: int) -> tuple[str, ...]:
+    return ("hub", *(f"mode{i}" for i in range(1, modes + 1)))
 
 
 # --- building the loop's messages ---------------------------------------------------------------------
@@ -68,7 +74,9 @@ def clock(ns: int) -> Clock:
 def to_time(ns: int) -> Time:
     """builtin_interfaces/Time of ``ns`` nanoseconds (>= 0)."""
     sec, nanosec = divmod(int(ns), _NS)
-    return _new(Time, _sec=sec, _nanosec=nanosec)
+    t = Time.__new__(Time)  # as _new, spelt out: two of these per sample and topic
+    t._check_fields, t._sec, t._nanosec = False, sec, nanosec  # type: ignore[attr-defined]
+    return t
 
 
 def seconds_to_ns(t: float) -> int:
@@ -108,11 +116,13 @@ def summary_values(summary: dict) -> dict:
 
 def header(ns: int) -> Header:
     """std_msgs/Header stamped ``ns`` nanoseconds."""
-    return _new(Header, _stamp=to_time(ns), _frame_id="")
+    h = Header.__new__(Header)  # as _new, spelt out (see to_time)
+    h._check_fields, h._stamp, h._frame_id = False, to_time(ns), ""  # type: ignore[attr-defined]
+    return h
 
 
 def _finite(values: Sequence[float]) -> bool:
-    return all(math.isfinite(v) for v in values)
+    return all(map(math.isfinite, values))
 
 
 # --- joint_states -------------------------------------------------------------------------------------
@@ -136,7 +146,7 @@ def joint_state(ns: int, names: list[str], q: Sequence[float], dq: Sequence[floa
 def joint_sample(msg: JointState) -> JointSample:
     """Check ``msg`` against the joint_states contract; raise MessageError saying what is wrong."""
     n = len(msg.name)
-    if n < 2 or list(msg.name) != joint_names(n - 1):
+    if n < 2 or tuple(msg.name) != _joint_names(n - 1):
         raise MessageError(f"joint names must be {joint_names(max(n - 1, 1))}, got {list(msg.name)}")
     lengths = (len(msg.position), len(msg.velocity), len(msg.effort))
     if lengths != (n, n, n):
