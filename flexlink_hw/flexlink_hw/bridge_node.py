@@ -35,7 +35,6 @@ import sys
 import threading
 import time
 
-from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.task import Future
 from sensor_msgs.msg import JointState
@@ -108,7 +107,6 @@ class BridgeNode(Node):
         self._rt = RealtimeSettings.of(p)  # refuses a bad cpu_affinity at start-up
         self.bridge: Bridge = make_bridge(dict(p))
         self._names = joint_names(p["modes"])
-        self._system = Clock(clock_type=ClockType.SYSTEM_TIME)
         self._state_pub = self.create_publisher(JointState, "joint_states", CONTROL_QOS)
         self._status_pub = self.create_publisher(BridgeStatus, "hardware_bridge/status", CONTROL_QOS)
         self._cmd_sub = newest_only(
@@ -230,7 +228,7 @@ class BridgeNode(Node):
         return p["duration"] > 0 and now - self._started >= p["duration"]
 
     def _publish(self, f: Frame) -> None:
-        ns = self._system.now().nanoseconds
+        ns = time.time_ns()  # the system time (rcl's RCL_SYSTEM_TIME), without rclpy's Clock.now() (24 us)
         if self.phase != "graph":  # the control side's time (the trajectory's origin) starts with the run
             self._state_pub.publish(joint_state(ns, self._names, f.q, f.dq, f.tau))
         self._status_pub.publish(

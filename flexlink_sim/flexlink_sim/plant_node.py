@@ -14,15 +14,18 @@ deadlock the run. Then, per period k:
 - lockstep: stamps are the simulation time t_k = k h. Publish /clock(t_k) and joint_states(t_k), wait
   for the one torque_command computed from it (exactly one is in flight, so arrival order matches),
   integrate to t_k+1. Deterministic; the other nodes run on /clock (use_sim_time).
-- realtime: a loop thread (flexlink.rt.PeriodicLoop) wakes at the absolute deadlines t0 + k h of the
-  monotonic clock, integrates with the latest command held (ZOH) and stamps each sample with the system
-  time at which it is published, as the hardware bridge does (the other nodes run on system time). A state
-  whose controller/status did not arrive before the next deadline is a missed deadline; state-to-status
-  latency is measured; periods integrated while the loop was late (the simulation time k h is kept on the
-  wall clock) are overruns, without a published sample. The loop thread takes ``thread_priority``,
-  ``cpu_affinity`` and ``lock_memory`` (flexlink.rt); commands and parameter changes arrive on the
-  executor thread: a lock keeps a payload change (and the bookkeeping of published samples) from
-  interleaving with a period's integration; a command is a single assignment of the held torque. A
+- realtime: the loop ticks at the absolute deadlines t0 + k h of the monotonic clock, integrates with the
+  latest command held (ZOH) and stamps each sample with the system time at which it is published, as the
+  hardware bridge does (the other nodes run on system time). A state whose controller/status did not
+  arrive before the next deadline is a missed deadline; state-to-status latency is measured; periods
+  integrated while the loop was late (the simulation time k h is kept on the wall clock) are overruns,
+  without a published sample. On flexlink's executor the ticks run on the executor's own thread
+  (LeanExecutor.every: the sample goes to the control nodes of the container as a chain of calls, with no
+  cross-thread wake), elsewhere on a loop thread (flexlink.rt.PeriodicLoop); that thread takes
+  ``thread_priority``, ``cpu_affinity`` and ``lock_memory`` (flexlink.rt). With a loop thread, commands
+  and parameter changes arrive on the executor thread: a lock keeps a payload change (and the bookkeeping
+  of published samples) from interleaving with a period's integration; a command is a single assignment
+  of the held torque. A
   command older than ``command_timeout`` is not held: the hub gets the torque of the motor at 0 V
   (``motor_brake`` * -dq_r, the SRV02's back-EMF), as the rig's bridge puts 0 V after its timeout, until
   commands resume (counted, warned; no latch: the simulation has no arm service). Holding the last torque
@@ -66,7 +69,7 @@ from flexlink.ros.convert import (
     summary_values,
     to_ns,
 )
-from flexlink.ros.executor import newest_only, superseded
+from flexlink.ros.executor import LeanExecutor, Periodic, newest_only, superseded
 from flexlink.ros.node_main import run_node
 from flexlink.ros.params import declare_specs
 from flexlink.ros.qos import CLOCK_QOS, CONTROL_QOS, INPUT_QOS, SUMMARY_QOS
@@ -181,7 +184,7 @@ class PlantNode(Node):
             if problems:
                 self.get_logger().warning(problems_message(problems))
             self._rt = dataclasses.replace(self._rt, lock_memory=False)
-        self._loop: PeriodicLoop | None = None
+        self._loop: PeriodicLoop | Periodic | None = None
         self._lock = threading.RLock()  # one period's integration vs a payload change or a command
         self.done = Future()
 
@@ -194,7 +197,6 @@ class PlantNode(Node):
         self._since = time.monotonic()  # start of the current wait (graph, or command)
         self._last_report = -math.inf
         self._last_publish = 0.0
-        self._system = Clock(clock_type=ClockType.SYSTEM_TIME)
         self._stamp_ns = 0  # stamp of the last published state
         self._sent: dict[int, tuple[int, float]] = {}  # realtime: stamp -> (k, wall time published)
         self._answered = -1  # realtime: newest k whose controller/status arrived before the next tick
@@ -249,7 +251,9 @@ class PlantNode(Node):
     # --- the loop ----------------------------------------------------------------------------------------
     def _publish_state(self) -> None:
         k = self.plant.steps
-        ns = k * self._h_ns if self._lockstep else self._system.now().nanoseconds
+        # realtime: the system time, as rcl's RCL_SYSTEM_TIME reads it (CLOCK_REALTIME); rclpy's Clock.now()
+        # cost 24 us a call in the loop thread (its handle's lock and a Time object)
+        ns = k * self._h_ns if self._lockstep else time.time_ns()
         q = self.plant.q.tolist()
         q[0] = hub_measurement(q[0], self.p["noise_std"] * self._draws.noise(k), self.p["encoder_counts"])
         self._waiting = self._lockstep or self.phase == "closing"
@@ -314,9 +318,15 @@ class PlantNode(Node):
         else:
             self._hold, self._t_command = tau, now
             self._answered = 0
-            self._loop = PeriodicLoop(self.p["h"], self._tick, self._rt, name="plant-loop",
-                                      on_problems=self._rt_problems)
-            self._loop.start()
+            if isinstance(self.executor, LeanExecutor):  # the ticks on the executor's thread (its docstring)
+                problems = apply_realtime(self._rt)
+                if problems:
+                    self._rt_problems(problems)
+                self._loop = self.executor.every(self.p["h"], self._tick, self)
+            else:
+                self._loop = PeriodicLoop(self.p["h"], self._tick, self._rt, name="plant-loop",
+                                          on_problems=self._rt_problems)
+                self._loop.start()
             self._wall_start = self._loop.start_time
 
     def _rt_problems(self, problems) -> None:

@@ -283,3 +283,38 @@ def test_a_newest_only_subscription_gets_the_newest_queued_message_and_counts_th
     assert got == [4.0] and executor.skipped == 4 and superseded(sub) == 4
     executor.shutdown()
     node.destroy_node()
+
+
+def test_every_ticks_at_absolute_deadlines_on_the_executor_thread_and_its_publishes_are_local(ros, spun):
+    s = spun("lean_every")
+    got: list[float] = []
+    s.node.create_subscription(Float64, "every_topic", got.append, 100)
+    pub = s.node.create_publisher(Float64, "every_topic", 100)
+    ticks: list[tuple[int, int, float, int]] = []
+
+    def tick(k: int, periods: int) -> bool:
+        ticks.append((k, periods, time.monotonic(), threading.get_ident()))
+        pub.publish(Float64(data=float(k)))  # on the executor's own thread: handed over without a wake
+        return k < 20  # False ends it
+
+    periodic = s.executor.every(0.005, tick, s.node)
+    wait_for(lambda: len(ticks) >= 1 and ticks[-1][0] >= 20 and len(got) == len(ticks), what="20 periods")
+    assert all(t[3] == s.thread.ident for t in ticks)
+    # never before its deadline start + k h; a late tick skips the missed deadlines, counting them
+    assert all(at >= periodic.start_time + k * 0.005 for k, _, at, _ in ticks)
+    assert sum(p for _, p, _, _ in ticks) == ticks[-1][0] and periodic.overruns == ticks[-1][0] - len(ticks)
+    assert [m.data for m in got] == [float(k) for k, _, _, _ in ticks]
+    assert periodic.done and ticks[-1][0] == max(k for k, _, _, _ in ticks)  # ended at its False
+
+
+def test_a_tick_that_raises_ends_the_spin_naming_the_node(spun):
+    s = spun("lean_every_raises")
+
+    def tick(k: int, periods: int) -> bool:
+        raise RuntimeError("integration diverged")
+
+    s.executor.every(0.001, tick, s.node)
+    wait_for(lambda: s.errors, what="the spin to end")
+    assert isinstance(s.errors[0], CallbackError)
+    assert "node 'lean_every_raises' failed in a timer callback: RuntimeError: integration diverged" in str(
+        s.errors[0])

@@ -86,6 +86,28 @@ def superseded(subscription: Subscription) -> int:
     return getattr(subscription, "_flexlink_superseded", 0)
 
 
+@dataclass(eq=False)
+class Periodic:
+    """``tick(k, periods)`` at ``start + k period`` (monotonic clock) on the executor's thread, as
+    flexlink.rt.PeriodicLoop runs it on a thread of its own (``periods`` > 1 after a late tick: the
+    deadlines missed are skipped, not queued; ``tick`` returning False ends it). See
+    :meth:`LeanExecutor.every`."""
+
+    period: float
+    tick: Any
+    node: Node | None
+    start_time: float
+    k: int = 0  # the last deadline ticked
+    overruns: int = 0
+    done: bool = False
+
+    def next_deadline(self) -> float:
+        return self.start_time + (self.k + 1) * self.period
+
+    def stop(self) -> None:
+        self.done = True
+
+
 class CallbackError(FlexlinkError):
     """A node's callback raised: the spin ends; ``node`` names it, ``__cause__`` is the exception."""
 
@@ -130,6 +152,7 @@ class LeanExecutor(Executor):
         # on destroyed entities; destroying the guards under a rebuild left it adding None). Reentrant: a
         # callback may shut its own executor down.
         self._spin_lock = threading.RLock()
+        self._periodic: list[Periodic] = []
         self.rebuilds = 0  # how often the wait set was built (tests check it is not per wake)
         self._skipped = 0  # taken from DDS by a newest_only subscription and never handed to its callback
 
@@ -144,6 +167,31 @@ class LeanExecutor(Executor):
         with self._shutdown_lock:  # rclpy's wake() races shutdown() destroying the guard condition
             if self._guard is not None:
                 self._guard.trigger()
+
+    def every(self, period: float, tick, node: Node | None = None) -> Periodic:
+        """Call ``tick(k, periods)`` at the absolute deadlines ``start + k period`` of the monotonic clock on
+        this executor's thread (the wait is bounded by the next deadline): a loop that publishes here hands
+        its messages to the local subscriptions without a cross-thread wake, and one thread holds the GIL
+        for the whole sample (a plant's loop thread cost the executor thread a wake and a GIL hand-over per
+        sample: 340 and 170 ms/s of CPU at 1 kHz on the 2-core VM). ``tick`` raising ends the spin as a
+        callback does, naming ``node``."""
+        periodic = Periodic(period, tick, node, time.monotonic())
+        self._periodic.append(periodic)
+        self.wake()
+        return periodic
+
+    def _run_periodic(self) -> None:
+        now = time.monotonic()
+        for p in self._periodic:
+            if p.done or now < p.next_deadline():
+                continue
+            due = int((now - p.start_time) / p.period)
+            periods = max(1, due - p.k)
+            p.overruns += periods - 1
+            p.k += periods
+            if not self._guarded(p.node, "timer", p.tick, p.k, periods):
+                p.done = True
+        self._periodic = [p for p in self._periodic if not p.done]
 
     def _wake_from_thread(self) -> None:
         with self._shutdown_lock:
@@ -260,6 +308,8 @@ class LeanExecutor(Executor):
         if self._is_shutdown:
             raise ShutdownException()
         self._run_tasks()
+        if self._periodic:
+            self._run_periodic()
         intra = self.intra
         if intra is not None and intra.ready and time.monotonic() < self._next_poll:
             with self._work_tracker:  # a chain of local deliveries: no wait set until the next poll
@@ -270,6 +320,8 @@ class LeanExecutor(Executor):
         wait = self.max_wait if timeout_sec is None or timeout_sec < 0 else min(timeout_sec, self.max_wait)
         if intra is not None and intra.ready:
             wait = 0.0
+        elif self._periodic:  # not past the next deadline
+            wait = max(0.0, min(wait, min(p.next_deadline() for p in self._periodic) - time.monotonic()))
         handle = ws.handle
         handle.clear_entities()
         try:
