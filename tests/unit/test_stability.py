@@ -201,9 +201,9 @@ def run_cli(capsys, *argv: str) -> tuple[int, str, str]:
     return code, out, err
 
 
-def test_cli_json_reports_an_unstable_loop_with_exit_0(capsys):
+def test_cli_json_reports_an_unstable_loop_with_exit_3(capsys):
     code, out, _ = run_cli(capsys, "stability", "--law", "ladrc", "kf=0", "--json")
-    assert code == 0
+    assert code == 3  # a script gates on the verdict (README "Command line")
     data = json.loads(out)
     assert data["stable"] is False and data["law"] == "ladrc" and data["preset"] == "default"
     assert data["parameters"]["law"]["kf"] == 0.0 and data["delay_margin_samples"] is None
