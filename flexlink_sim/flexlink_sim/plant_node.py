@@ -16,20 +16,19 @@ deadlock the run. Then, per period k:
   integrate to t_k+1. Deterministic; the other nodes run on /clock (use_sim_time).
 - realtime: the loop ticks at the absolute deadlines t0 + k h of the monotonic clock, integrates with the
   latest command held (ZOH) and stamps each sample with the system time at which it is published, as the
-  hardware bridge does (the other nodes run on system time). A state whose controller/status did not
-  arrive before the next deadline is a missed deadline; state-to-status latency is measured; periods
-  integrated while the loop was late (the simulation time k h is kept on the wall clock) are overruns,
-  without a published sample. On flexlink's executor the ticks run on the executor's own thread
-  (LeanExecutor.every: the sample goes to the control nodes of the container as a chain of calls, with no
-  cross-thread wake), elsewhere on a loop thread (flexlink.rt.PeriodicLoop); that thread takes
-  ``thread_priority``, ``cpu_affinity`` and ``lock_memory`` (flexlink.rt). With a loop thread, commands
-  and parameter changes arrive on the executor thread: a lock keeps a payload change (and the bookkeeping
-  of published samples) from interleaving with a period's integration; a command is a single assignment
-  of the held torque. A
-  command older than ``command_timeout`` is not held: the hub gets the torque of the motor at 0 V
-  (``motor_brake`` * -dq_r, the SRV02's back-EMF), as the rig's bridge puts 0 V after its timeout, until
-  commands resume (counted, warned; no latch: the simulation has no arm service). Holding the last torque
-  through a 5 s controller stall swung the arm 0.78 rad (the fault campaign).
+  hardware bridge does (the other nodes run on system time). A state whose controller/status did not arrive
+  before the next deadline (t0 + (k + 1) h for state k) is a missed deadline; state-to-status latency is
+  measured; periods integrated while the loop was late (the simulation time k h is kept on the wall clock)
+  are overruns, without a published sample. On flexlink's executor the ticks run on the executor's own
+  thread (LeanExecutor.every: the sample goes to the control nodes of the container as a chain of calls,
+  with no cross-thread wake), elsewhere on a loop thread (flexlink.rt.PeriodicLoop); that thread takes
+  ``thread_priority``, ``cpu_affinity`` and ``lock_memory`` (flexlink.rt). With a loop thread, commands and
+  parameter changes arrive on the executor thread: a lock keeps a payload change (and the bookkeeping of
+  published samples) from interleaving with a period's integration; a command is a single assignment of the
+  held torque. A command older than ``command_timeout`` is not held: the hub gets the torque of the motor
+  at 0 V (``motor_brake`` * -dq_r, the SRV02's back-EMF), as the rig's bridge puts 0 V after its timeout,
+  until commands resume (counted, warned; no latch: the simulation has no arm service). Holding the last
+  torque through a 5 s controller stall swung the arm 0.78 rad (the fault campaign).
 
 The plant's own clock: its stamps come from the simulation (lockstep) or the system clock (realtime)
 and its timers use the steady clock, so ``use_sim_time`` only changes the stamps of its log messages.
@@ -339,8 +338,11 @@ class PlantNode(Node):
             sent = self._sent.pop(to_ns(msg.header.stamp), None)
         if sent is not None:
             k, wall = sent
-            self.latencies.add(time.monotonic() - wall)
-            if k == self.plant.steps:
+            now = time.monotonic()
+            self.latencies.add(now - wall)
+            # answered in time: before the next deadline, t0 + (k + 1) h (state k is due at t0 + k h), also
+            # when the loop runs late (ticks on the executor's thread wait for the answer they start)
+            if k == self.plant.steps and now <= self._wall_start + (k + 1) * self.p["h"]:
                 self._answered = k
 
     def _tick(self, k: int, periods: int) -> bool:

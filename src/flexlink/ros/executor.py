@@ -69,6 +69,9 @@ EVENT_POLL = 0.1  # s between polls of the QoS event handlers
 # s: the longest a chain of local deliveries runs before the wait set is polled (timers, services, DDS);
 # a lockstep container's chain never ends by itself
 DDS_POLL = 0.001
+# s: a periodic tick's wait ends this long before its deadline, the rest is slept (rcl_wait's timeout
+# overslept by more than a period at times on the 2-core VM, clock_nanosleep less)
+PERIODIC_EARLY = 0.0003
 LOCAL_BATCH = 64  # local deliveries run per spin_once between two checks of the poll time
 
 
@@ -153,6 +156,9 @@ class LeanExecutor(Executor):
         # callback may shut its own executor down.
         self._spin_lock = threading.RLock()
         self._periodic: list[Periodic] = []
+        # called before each wait that can block: work that must not delay a sample's chain of callbacks
+        # (the sample tap's writes: 7 topics x 16 records in one go cost a realtime sample its deadline)
+        self.on_idle: list = []
         self.rebuilds = 0  # how often the wait set was built (tests check it is not per wake)
         self._skipped = 0  # taken from DDS by a newest_only subscription and never handed to its callback
 
@@ -181,10 +187,13 @@ class LeanExecutor(Executor):
         return periodic
 
     def _run_periodic(self) -> None:
-        now = time.monotonic()
         for p in self._periodic:
-            if p.done or now < p.next_deadline():
+            left = p.next_deadline() - time.monotonic()
+            if p.done or left > PERIODIC_EARLY:
                 continue
+            if left > 0.0:
+                time.sleep(left)  # the last stretch in clock_nanosleep, as flexlink.rt.PeriodicLoop sleeps
+            now = time.monotonic()
             due = int((now - p.start_time) / p.period)
             periods = max(1, due - p.k)
             p.overruns += periods - 1
@@ -321,7 +330,11 @@ class LeanExecutor(Executor):
         if intra is not None and intra.ready:
             wait = 0.0
         elif self._periodic:  # not past the next deadline
-            wait = max(0.0, min(wait, min(p.next_deadline() for p in self._periodic) - time.monotonic()))
+            wait = max(0.0, min(wait, min(p.next_deadline() for p in self._periodic) - PERIODIC_EARLY
+                                - time.monotonic()))
+        if wait > 0.0:
+            for idle in self.on_idle:
+                idle()
         handle = ws.handle
         handle.clear_entities()
         try:

@@ -110,6 +110,8 @@ def run_nodes(node_factories: Sequence[Callable[[], Node]], args: Sequence[str] 
             nodes.append(factory())
             executor.add_node(nodes[-1])
         tap = _attach_tap(nodes)  # a launch's view and recorder read the loop topics there, not over DDS
+        if tap is not None:
+            executor.on_idle.append(tap.flush)  # between samples, not inside one's chain
         # start-up objects (numba, numpy, message types) to the permanent generation: the collector then
         # scans only what the loop allocates, and a full collection costs microseconds, not milliseconds
         gc.collect()
