@@ -184,9 +184,9 @@ class IntraProcess:
                 return True
         return False
 
-    def dispatch(self, call: Callable[..., Any], limit: int) -> int:
+    def dispatch(self, call: Callable[..., Any], limit: int) -> None:
         """Run at most ``limit`` queued deliveries in publish order through ``call(node, entity, callback,
-        msg)``; the number run (entries whose message was superseded or whose subscription is gone count)."""
+        msg)`` (an entry whose message was superseded or whose subscription is gone counts as one)."""
         ready, subs = self.ready, self._subs
         done = 0
         while ready and done < limit:
@@ -204,7 +204,6 @@ class IntraProcess:
                 self.skipped += skipped
                 ls.sub._flexlink_superseded += skipped  # type: ignore[attr-defined]
             call(ls.node, "subscription", self._audited(ls) if self.audit else ls.sub.callback, msg)
-        return done
 
     @staticmethod
     def _audited(ls: LocalSubscription) -> Callable[[Any], None]:

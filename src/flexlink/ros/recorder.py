@@ -178,6 +178,8 @@ class Recorder(ObserverNode):
             self._gate = None
 
     def _track(self, resolved: str) -> None:
+        if resolved in self._bit:  # a tapped topic subscribed after all (its writer refused it): counts kept
+            return
         self._distinct[resolved] = 0
         self._bit[resolved] = 1 << len(self._bit)
         self._stamped[resolved] = graph_role(resolved) in STAMPED  # decided once, not per message
