@@ -73,7 +73,9 @@ def test_periodic_loop_keeps_absolute_deadlines_and_counts_overruns():
     assert done.wait(60.0)
     loop.stop()
     ks = [k for k, _, _ in ticks]
-    assert ks == sorted(ks) and ks[0] == 1
+    # the first tick is the deadline due when the thread first ran: 1 on an idle machine, later on a loaded
+    # one (a CI run's thread started 4 ms late), the deadlines before it skipped and counted
+    assert ks == sorted(ks) and ks[0] == ticks[0][1]
     # after the stall the loop jumps to the current deadline: one tick with periods > 1, no burst of 50
     stalled = ticks[ks.index(5) + 1]
     assert stalled[1] >= 40 and stalled[0] == 5 + stalled[1]
