@@ -26,10 +26,11 @@ def test_a_launch_taps_the_per_sample_loop_topics_by_their_absolute_names():
 
 def test_tapped_publishers_deliver_and_the_tap_gives_back_what_they_published(ros, tmp_path):
     path = create(tapped_topics(GRAPH_TOPICS), directory=str(tmp_path))
-    node = ros.add(Node("tapped", context=ros.context))
+    node = Node("tapped", context=ros.context)
     states = node.create_publisher(JointState, "joint_states", 10)
     refs = node.create_publisher(Reference, "reference", 10)
     torque = node.create_publisher(Float64, "torque_command", 10)
+    ros.add(node)  # after its publishers: the executor's local path wraps them now, not at a later rebuild
     received = ros.recorder(JointState, "/joint_states")
     reader = TapReader(str(path))
     try:
