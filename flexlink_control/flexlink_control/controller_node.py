@@ -306,6 +306,10 @@ class ControllerNode(Node):
         self._cmd_pub.publish(float64(out.tau))
         self._status_pub.publish(controller_status(ns, out, stale))
 
+    def stop(self) -> None:
+        """The run's end (node_main): the total of refused inputs, said once."""
+        self._refusals.total()
+
 
 def main(args: list[str] | None = None) -> None:
     sys.exit(run_node(ControllerNode, args))

@@ -108,6 +108,10 @@ class EsoNode(Node):
         """joint_states samples refused so far (malformed, or stamped off the time line)."""
         return self._refusals.count
 
+    def stop(self) -> None:
+        """The run's end (node_main): the total of refused inputs, said once."""
+        self._refusals.total()
+
 
 def main(args: list[str] | None = None) -> None:
     sys.exit(run_node(EsoNode, args))

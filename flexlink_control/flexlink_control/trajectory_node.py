@@ -73,6 +73,10 @@ class TrajectoryNode(Node):
                 self._origin_ns = t
             self._pub.publish(reference(t, self.profile.sample(ns_to_seconds(t - self._origin_ns))))
 
+    def stop(self) -> None:
+        """The run's end (node_main): the total of refused inputs, said once."""
+        self._refusals.total()
+
 
 def main(args: list[str] | None = None) -> None:
     sys.exit(run_node(TrajectoryNode, args))

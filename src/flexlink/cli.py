@@ -14,7 +14,7 @@ import sys
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 # light imports only: every command's parser is built at each start (the ROS commands start in ~0.6 s, not
 # 2 s); the model, the simulation, scipy and matplotlib load in the commands that use them
@@ -366,9 +366,9 @@ def _view_options(parser: argparse.ArgumentParser, flag: bool) -> None:
                             help="serve the topics and the arm's 3D scene to Foxglove (see flexlink view)")
     parser.add_argument(f"{prefix}host", dest="view_host", default="127.0.0.1",
                         help="address to serve on (default 127.0.0.1: this machine only; 0.0.0.0: any)")
-    parser.add_argument(f"{prefix}port", dest="view_port", type=int, default=8765,
+    parser.add_argument(f"{prefix}port", dest="view_port", type=_port, default=8765,
                         help="WebSocket port (default 8765, the Foxglove app's default; 0: any free port)")
-    parser.add_argument("--magnification", type=float, default=20.0,
+    parser.add_argument("--magnification", type=_gt0, default=20.0,
                         help="drawn deflection over true deflection (default 20: millimetres on a 1 m link)")
 
 
@@ -553,7 +553,7 @@ def cmd_bridge(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="flexlink", description=__doc__.splitlines()[0])
+    parser = _Parser(prog="flexlink", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("run", help="run one node executable, as ros2 run (PKG EXE [--ros-args ...])")
@@ -569,7 +569,7 @@ def build_parser() -> argparse.ArgumentParser:
         choices=("lockstep", "realtime"),
         help="timing (default: the graph's first mode: lockstep for sim graphs, realtime for hardware ones)",
     )
-    p.add_argument("--duration", type=float, help="simulated (lockstep) or wall (realtime) seconds to run")
+    p.add_argument("--duration", type=_gt0, help="simulated (lockstep) or wall (realtime) seconds to run")
     p.add_argument(
         "--record",
         metavar="DIR",
@@ -578,7 +578,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--compress", action="store_true", help="with --record: zstd-compress the MCAP chunks")
     p.add_argument("--metrics", action="store_true", help="collect joint_states/reference, print Table V")
     p.add_argument("--json", action="store_true", help="with --metrics: print them as one JSON object")
-    p.add_argument("--timeout", type=float, help="give up after this many wall seconds")
+    p.add_argument("--timeout", type=_gt0, help="give up after this many wall seconds")
     p.add_argument(
         "--layout",
         choices=LAYOUTS,
@@ -600,16 +600,16 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("topics", nargs="*", help="topics to record (relative names, e.g. joint_states)")
     q.add_argument("--all", action="store_true", help="every graph topic, /parameter_events and /rosout")
     q.add_argument("-o", "--output", help="bag directory to create (default bags/<date-time>_record)")
-    q.add_argument("--duration", type=float, help="stop after this many wall seconds")
+    q.add_argument("--duration", type=_gt0, help="stop after this many wall seconds")
     q.add_argument("--compress", action="store_true", help="zstd-compress the MCAP chunks")
     q = bag_sub.add_parser("info", help="what a bag holds; recovers the readable part of an unclosed bag")
     q.add_argument("bag")
     q.add_argument("--recover", metavar="NEW_BAG", help="write the readable messages to a new closed bag")
     q = bag_sub.add_parser("play", help="republish a bag's serialized messages with their original spacing")
     q.add_argument("bag")
-    q.add_argument("--rate", type=float, default=1.0, help="speed factor (default 1)")
+    q.add_argument("--rate", type=_gt0, default=1.0, help="speed factor (default 1)")
     q.add_argument("--topics", nargs="+", help="only these topics")
-    q.add_argument("--start", type=float, default=0.0, help="skip the first S seconds")
+    q.add_argument("--start", type=_ge0, default=0.0, help="skip the first S seconds")
     q.add_argument("--loop", action="store_true", help="play again from the start until Ctrl-C")
     q.add_argument("--clock", action="store_true", help="publish /clock from the bag's time")
     _view_options(q, flag=True)
@@ -617,10 +617,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("view", help="serve the running graph's topics and a 3D scene of the arm to Foxglove")
     _view_options(p, flag=False)
-    p.add_argument("--scene-rate", type=float, default=30.0, help="scene frames per second (default 30)")
+    p.add_argument("--scene-rate", type=_gt0, default=30.0, help="scene frames per second (default 30)")
     p.add_argument("--plant", default="plant", help="the node whose arm parameters draw the scene")
     p.add_argument("--namespace", default="", help="the graph's namespace, e.g. /arm1")
-    p.add_argument("--duration", type=float, help="stop after this many s (default: until Ctrl-C)")
+    p.add_argument("--duration", type=_gt0, help="stop after this many s (default: until Ctrl-C)")
     p.set_defaults(func=cmd_view)
 
     register_analyze(sub)
@@ -630,13 +630,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("node", help="node name, e.g. /controller")
     p.add_argument("name", nargs="?", help="the parameter (get, set, describe) or the file (load)")
     p.add_argument("value", nargs="?", help="parsed as YAML, as ros2 param set does (1 int, 1.0 double)")
-    p.add_argument("--timeout", type=float, default=5.0, help="seconds to wait for the node (default 5)")
+    p.add_argument("--timeout", type=_gt0, default=5.0, help="seconds to wait for the node (default 5)")
     p.set_defaults(func=cmd_param)
 
     p = sub.add_parser("bridge", help="arm, disarm or reset the hardware bridge (its services)")
     p.add_argument("action", choices=("arm", "disarm", "reset"))
     p.add_argument("--bridge", default="hardware_bridge", help="node name, e.g. /arm1/hardware_bridge")
-    p.add_argument("--timeout", type=float, default=5.0, help="seconds to wait for the bridge (default 5)")
+    p.add_argument("--timeout", type=_gt0, default=5.0, help="seconds to wait for the bridge (default 5)")
     p.set_defaults(func=cmd_bridge)
 
     p = sub.add_parser("model", help="modal data of the configured arm")
@@ -651,7 +651,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("simulate", help="batch closed loop without ROS")
     _loop_arguments(p, "any arm, ESO, law, trajectory or run parameter, e.g. Ks=0.02 Mc=0.5 noise_std=1e-4")
-    p.add_argument("--duration", type=float, help="simulated time [s] (default 10)")
+    p.add_argument("--duration", type=_gt0, help="simulated time [s] (default 10)")
     p.add_argument(
         "--compare",
         action="store_true",
@@ -688,7 +688,7 @@ def _topic_parser(sub: Any) -> None:
     p = sub.add_parser("topic", help="the running graph's topics, as ros2 topic (list info echo hz bw pub)")
     actions = p.add_subparsers(dest="action", required=True)
     common = argparse.ArgumentParser(add_help=False)
-    common.add_argument("--spin-time", type=float, default=5.0, help="s to wait for discovery (default 5)")
+    common.add_argument("--spin-time", type=_gt0, default=5.0, help="s to wait for discovery (default 5)")
     qos = argparse.ArgumentParser(add_help=False)
     qos.add_argument("--qos-reliability", choices=("reliable", "best_effort"), default="reliable")
     a = actions.add_parser("list", parents=[common], help="the topics and (-t) their types")
@@ -702,18 +702,18 @@ def _topic_parser(sub: Any) -> None:
     a.add_argument("--once", action="store_true", help="one message, then exit")
     a.add_argument("--times", type=_positive_int, default=0, help="this many messages, then exit")
     a.add_argument("--field", help="print only this field, e.g. position or header.stamp")
-    a.add_argument("--timeout", type=float, help="with --once/--times: give up after this many s (exit 2)")
+    a.add_argument("--timeout", type=_gt0, help="with --once/--times: give up after this many s (exit 2)")
     for action, text in (("hz", "receive rate"), ("bw", "bandwidth")):
         a = actions.add_parser(action, parents=[common, qos], help=f"{text} over a window, each second")
         a.add_argument("topic")
         a.add_argument("type", nargs="?", help="pkg/msg/Name (default: the type the publishers offer)")
         a.add_argument("-w", "--window", type=_positive_int, default=10000, help="messages (default 10000)")
-        a.add_argument("--duration", type=float, help="stop after this many s and print the last figures")
+        a.add_argument("--duration", type=_gt0, help="stop after this many s and print the last figures")
     a = actions.add_parser("pub", parents=[common, qos], help="publish a message from YAML")
     a.add_argument("topic")
     a.add_argument("type", help="pkg/msg/Name, e.g. std_msgs/msg/Float64")
     a.add_argument("values", nargs="?", default="", help="YAML, e.g. '{data: 0.5}'")
-    a.add_argument("-r", "--rate", type=float, default=1.0, help="Hz (default 1)")
+    a.add_argument("-r", "--rate", type=_gt0, default=1.0, help="Hz (default 1)")
     a.add_argument("-1", "--once", action="store_true", help="one message, then exit")
     a.add_argument("-t", "--times", type=_positive_int, default=0, help="this many messages, then exit")
     p.set_defaults(func=cmd_topic)
@@ -724,10 +724,48 @@ def _node_parser(sub: Any) -> None:
     actions = p.add_subparsers(dest="action", required=True)
     for action, text in (("list", "the nodes"), ("info", "a node's publishers, subscribers and services")):
         a = actions.add_parser(action, help=text)
-        a.add_argument("--spin-time", type=float, default=5.0, help="s to wait for discovery (default 5)")
+        a.add_argument("--spin-time", type=_gt0, default=5.0, help="s to wait for discovery (default 5)")
         if action == "info":
             a.add_argument("node", help="node name, e.g. /controller")
     p.set_defaults(func=cmd_node)
+
+
+class _Parser(argparse.ArgumentParser):
+    """Refusals on one line (argparse prints its usage first): what, why, and where the help is."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def _real(minimum: float, strict: bool) -> Callable[[str], float]:
+    """An argparse type: a finite number above ``minimum`` (``strict``) or at least it; refused at parse
+    time, so a bad value stops the command before it starts anything."""
+
+    def number(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+        if not math.isfinite(value) or value < minimum or (strict and value == minimum):
+            raise argparse.ArgumentTypeError(f"must be finite and {'>' if strict else '>='} {minimum:g}, "
+                                             f"got {text}")
+        return value
+
+    return number
+
+
+_gt0 = _real(0.0, strict=True)  # durations, timeouts, rates, factors
+_ge0 = _real(0.0, strict=False)
+
+
+def _port(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a port number, got {text!r}") from None
+    if not 0 <= value <= 65535:
+        raise argparse.ArgumentTypeError(f"must be in 0..65535 (0: any free port), got {value}")
+    return value
 
 
 def _positive_int(text: str) -> int:

@@ -100,3 +100,8 @@ class Refusals:
             more = f" ({self._since} since the last report, {self.count} in all)" if self.count > 1 else ""
             self._say(f"rejected {self._what}{more}: {reason}")
             self._since = 0
+
+    def total(self) -> None:
+        """Say the count of the whole run, if anything was refused (a node's end: node_main's ``stop()``)."""
+        if self.count:
+            self._say(f"rejected {self._what}: {self.count} in all")

@@ -51,6 +51,54 @@ def bench_batch_sim() -> None:
     )
 
 
+def bench_cold_step(samples: int = 2000) -> None:
+    """One sample of the batch closed loop (plant, ESO, law, trajectory: what a realtime graph sample
+    computes, without its messages) timed in thread CPU: back to back, after 0.9 ms of busy waiting and
+    after a 0.9 ms sleep (a 1 kHz loop's idle). On a shared VM the same code costs several times more when
+    the machine ran something else in between (caches refilled): the realtime graph's CPU per sample is
+    that cold cost, not the lockstep (hot) one."""
+    from flexlink.model.plant import Plant
+    from flexlink.trajectory import make_trajectory
+
+    config = RunConfig.from_values("robust_adrc")
+    h = config.sim["h"]
+    plant = Plant(config.arm, h, config.sim["substeps"] or None)
+    law = make_law(config.law, **config.law_params, coupling=plant.model.coupling)
+    traj = make_trajectory(**config.trajectory)
+    eso = ESO(config.eso["omega0"], config.eso["b0"], h)
+    n = plant.model.n
+    state = {"k": 0, "u": 0.0}
+
+    def step() -> int:
+        x = plant.x.tolist()
+        start = time.thread_time_ns()
+        k = state["k"] = (state["k"] + 1) % 10_000  # within the move and its settling
+        out = law.compute(traj.sample(k * h), eso.update(x[0], state["u"]), x[:n], x[n:])
+        plant.advance(out.tau, 0.0)
+        state["u"] = out.tau
+        return time.thread_time_ns() - start
+
+    def busy() -> None:
+        end = time.perf_counter() + 0.0009
+        while time.perf_counter() < end:
+            pass
+
+    def median_us(idle: Callable[[], None] | None) -> float:
+        costs = []
+        for _ in range(samples):
+            if idle is not None:
+                idle()
+            costs.append(step())
+        return statistics.median(costs) / 1e3
+
+    for _ in range(samples):  # warm-up
+        step()
+    hot, spun, slept = median_us(None), median_us(busy), median_us(lambda: time.sleep(0.0009))
+    emit("cold_step_cost", slept, "us/sample (thread CPU, median)", hot=round(hot, 1),
+         after_busy=round(spun, 1), ratio_slept_to_hot=round(slept / hot, 2),
+         calibration_s=round(calibration_s(), 3))
+
+
 def bench_step_cost() -> None:
     import pyadrc  # benchmark-only dependency (requirements/bench.txt)
 
@@ -488,6 +536,7 @@ def bench_soak(seconds: float = SOAK_S) -> None:
 BENCHMARKS = {
     "batch_sim": bench_batch_sim,
     "step_cost": bench_step_cost,
+    "cold_step": bench_cold_step,
     "lockstep": bench_lockstep,
     "realtime": bench_realtime,
     "view": bench_view,

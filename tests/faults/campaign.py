@@ -609,6 +609,105 @@ def _rig_hostile() -> Outcome:
         )
 
 
+# --- hostile stamps ---------------------------------------------------------------------------------------
+STAMPS_RUN_S = 12.0  # the move ends at 5 s; tracking is judged over the final 5 s (settled at the target)
+STAMPS_FLOOD_S = 2.0
+TRACKING_GOAL = 1e-3  # rad: q_r RMSE over the final 5 s (issue 14)
+# the stamps of the foreign samples, from the wall clock (realtime samples are stamped with it): an hour
+# ahead and behind, 5 ms behind the newest (reordered), the newest's own (duplicated), 2 ms ahead
+STAMP_OFFSETS_NS = (3600 * 10**9, -3600 * 10**9, -5_000_000, 0, 2_000_000)
+STAMPS_RUN = ("sim_robust_adrc", "--mode", "realtime", "--duration", str(STAMPS_RUN_S))
+_QUIET: dict[str, float] = {}
+
+
+def final_rmse(bag: Path, seconds: float = 5.0) -> float:
+    """q_r RMSE [rad] against the recorded reference over the last ``seconds`` of a recorded run."""
+    import numpy as np
+
+    from flexlink.analysis.load import load_run
+
+    run = load_run(bag)
+    late = (run.t >= run.t[-1] - seconds) & run.reference.present
+    error = run.q[late, 0] - run.reference["position"][late]
+    return float(np.sqrt(np.mean(error**2)))
+
+
+def quiet_rmse() -> float:
+    """The final q_r RMSE of the same realtime run with nobody else publishing, once per campaign."""
+    if "rmse" not in _QUIET:
+        with recorded(*STAMPS_RUN) as (_, g, bag):
+            if g.finish() != 0:
+                raise RuntimeError(f"the quiet run failed:\n{g.output[-2000:]}")
+            _QUIET["rmse"] = final_rmse(bag)
+    return _QUIET["rmse"]
+
+
+def _stamped_flood(env: dict[str, str], seconds: float, rate: float) -> int:
+    """Well-formed joint_states, references and estimates stamped off the loop's time line
+    (STAMP_OFFSETS_NS in turn), then one joint_states an hour ahead: what a second plant or trajectory on
+    the domain, or a publisher with a wrong clock, sends."""
+    from sensor_msgs.msg import JointState
+
+    from flexlink.ros.convert import joint_names
+    from flexlink.ros.qos import CONTROL_QOS
+    from flexlink_msgs.msg import EsoEstimate, Reference
+
+    def stamp(msg, ns: int):
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(ns, 10**9)
+        return msg
+
+    names = joint_names(2)
+    with foreign_node(env, "hostile_stamps") as node:
+        pubs = [node.create_publisher(t, topic, CONTROL_QOS) for t, topic in
+                ((JointState, "joint_states"), (Reference, "reference"), (EsoEstimate, "eso/estimate"))]
+        makers = (lambda: JointState(name=list(names), position=[0.0] * 3, velocity=[0.0] * 3,
+                                     effort=[0.0] * 3),
+                  lambda: Reference(position=0.5, velocity=0.0, acceleration=0.0),
+                  lambda: EsoEstimate(x1_hat=0.5, x2_hat=0.0, f_hat=0.0, omega0=250.0, b0=46.9))
+        sent, period = 0, 1.0 / rate
+        end = time.monotonic() + seconds
+        next_t = time.monotonic()
+        while time.monotonic() < end:
+            offset = STAMP_OFFSETS_NS[sent % len(STAMP_OFFSETS_NS)]
+            for pub, make in zip(pubs, makers, strict=True):
+                pub.publish(stamp(make(), time.time_ns() + offset))
+            sent += 3
+            next_t += period
+            if (delay := next_t - time.monotonic()) > 0:
+                time.sleep(delay)  # pacing the publisher
+        pubs[0].publish(stamp(makers[0](), time.time_ns() + 3600 * 10**9))
+        return sent + 1
+
+
+@case(
+    "messages",
+    "sim realtime: well-formed joint_states, references and estimates stamped an hour ahead and behind, "
+    "reordered and duplicated, for 2 s at 1 kHz each, then one joint_states an hour ahead",
+    f"refused and counted by the ESO, controller and trajectory; the loop keeps tracking: q_r RMSE over the "
+    f"final 5 s <= {TRACKING_GOAL * 1e3:g} mrad and within 2x of a quiet run; every command finite; exit 0",
+    injected=3 * len(STAMP_OFFSETS_NS) + 1,
+)
+def _hostile_stamps() -> Outcome:
+    quiet = quiet_rmse()
+    with recorded(*STAMPS_RUN) as (env, g, bag):
+        g.until("time starts")
+        time.sleep(1.0)
+        sent = _stamped_flood(env, STAMPS_FLOOD_S, rate=1000.0)
+        code = g.finish()
+        rmse = final_rmse(bag) if code == 0 else math.nan
+        commands = torques(bag)
+        finite = finite_bounded(commands, 10.0)
+        totals = [line.split("]: ", 1)[-1].strip() for line in g.output.splitlines() if " in all" in line]
+        ok = code == 0 and finite and rmse <= TRACKING_GOAL and rmse <= 2.0 * quiet and len(totals) >= 3
+        return Outcome(
+            f"{sent} sent; exit {code}; q_r RMSE over the final 5 s {rmse * 1e3:.3f} mrad (quiet run "
+            f"{quiet * 1e3:.3f}); {len(commands)} commands, all finite and within 10 N m: {finite}; "
+            f"{'; '.join(totals) or 'no refusal totals'}",
+            ok,
+            {"sent": sent, "rmse_mrad": rmse * 1e3, "quiet_rmse_mrad": quiet * 1e3, "totals": totals},
+        )
+
+
 # --- damaged bags ---------------------------------------------------------------------------------------
 _BAG: dict[str, Path] = {}
 BAG_VARIANTS = 20  # damaged copies per kind (the quick run in make test uses fewer)

@@ -298,13 +298,36 @@ def test_every_ticks_at_absolute_deadlines_on_the_executor_thread_and_its_publis
         return k < 20  # False ends it
 
     periodic = s.executor.every(0.005, tick, s.node)
-    wait_for(lambda: len(ticks) >= 1 and ticks[-1][0] >= 20 and len(got) == len(ticks), what="20 periods")
+    wait_for(lambda: len(ticks) >= 1, what="the first tick")
+    waits = s.executor.rcl_waits
+    wait_for(lambda: ticks[-1][0] >= 20 and len(got) == len(ticks), what="20 periods")
+    # the executor slept to each deadline on a lock, not in rcl_wait (about 100 us of CPU each with Fast DDS)
+    assert s.executor.rcl_waits - waits <= 1
     assert all(t[3] == s.thread.ident for t in ticks)
     # never before its deadline start + k h; a late tick skips the missed deadlines, counting them
     assert all(at >= periodic.start_time + k * 0.005 for k, _, at, _ in ticks)
     assert sum(p for _, p, _, _ in ticks) == ticks[-1][0] and periodic.overruns == ticks[-1][0] - len(ticks)
     assert [m.data for m in got] == [float(k) for k, _, _, _ in ticks]
     assert periodic.done and ticks[-1][0] == max(k for k, _, _, _ in ticks)  # ended at its False
+
+
+def test_the_wait_thread_hands_dds_messages_over_and_ends_at_shutdown(ros):
+    node = Node("lean_wait_thread", context=ros.context)
+    got: list[float] = []
+    sub = node.create_subscription(Float64, "lean_wait_thread", lambda m: got.append(m.data), 10)
+    before = set(threading.enumerate())
+    executor = LeanExecutor(context=ros.context)
+    executor.add_node(node)
+    pub = ros.helper.create_publisher(Float64, "lean_wait_thread", 10)  # another node: over DDS
+    wait_for(lambda: sub.get_publisher_count() == 1 and pub.get_subscription_count() == 1, what="matching")
+    pub.publish(Float64(data=1.5))
+    while not got:
+        executor.spin_once(0.05)
+    started = [t for t in set(threading.enumerate()) - before if t.name == "flexlink-rcl-wait"]
+    assert got == [1.5] and executor.rcl_waits >= 1 and len(started) == 1
+    executor.shutdown()
+    assert not started[0].is_alive()
+    node.destroy_node()
 
 
 def test_a_tick_that_raises_ends_the_spin_naming_the_node(spun):

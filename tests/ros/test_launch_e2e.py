@@ -169,9 +169,11 @@ def test_param_cli_lists_gets_sets_and_refuses_on_a_running_node(ros_env, tmp_pa
         node.kill()
 
 
-def test_param_cli_reports_a_missing_node(ros_env):
+def test_param_cli_refuses_a_node_that_is_not_on_the_graph_listing_those_that_are(ros_env):
     done = flexlink("param", "list", "/nobody", "--timeout", "1", env=ros_env)
-    assert done.returncode == 1 and "node '/nobody' not found" in done.stderr
+    line = done.stderr.strip()
+    assert done.returncode == 2 and "Traceback" not in done.stderr and len(line.splitlines()) == 1
+    assert line.startswith("flexlink: error: node '/nobody' not found within 1 s; nodes:")
 
 
 def _tap_of(pid: int) -> str | None:

@@ -1,5 +1,5 @@
 """The loop's message builders (flexlink.ros.convert) make the messages rosidl's constructors make: equal
-field by field and serialized to the same bytes. They store the fields the way the generated setters do
+field by field and serialized to the same CDR. They store the fields the way the generated setters do
 (rosidl_generator_py of Jazzy), so this pins that layout: a rosidl that stores them otherwise fails here."""
 
 from __future__ import annotations
@@ -21,8 +21,11 @@ NS = 1_797_368_017_209_045_256
 def _same(built, generated) -> None:
     assert type(built) is type(generated)
     assert built == generated
-    assert serialize_message(built) == serialize_message(generated)
-    assert deserialize_message(serialize_message(built), type(built)) == generated
+    # the same CDR, up to its alignment padding (rclpy leaves those bytes uninitialised: two serializations
+    # of one message can differ there): as long, and decoded to the generated message
+    data = serialize_message(built)
+    assert len(data) == len(serialize_message(generated))
+    assert deserialize_message(data, type(built)) == generated
 
 
 def test_every_builder_makes_the_generated_constructors_message():

@@ -63,3 +63,15 @@ def test_refusals_are_counted_each_and_said_once_per_period():
     for k in range(1000):
         refusals.refuse(f"bad {k}")
     assert refusals.count == 1000 and said == ["rejected joint_states: bad 0"]
+
+
+def test_the_total_is_said_at_the_end_only_if_something_was_refused():
+    said: list[str] = []
+    quiet = Refusals(said.append, "input")
+    quiet.total()
+    assert said == []
+    refusals = Refusals(said.append, "joint_states", period=3600.0)
+    for k in range(7):
+        refusals.refuse(f"bad {k}")
+    refusals.total()
+    assert said == ["rejected joint_states: bad 0", "rejected joint_states: 7 in all"]

@@ -8,18 +8,21 @@ trivial nodes: 950 lockstep steps/s, 6 % of realtime deadlines met). This execut
 - builds one ``_rclpy.WaitSet`` sized for the nodes' entities, with their handles held (so no entity can be
   destroyed while it is in the wait set), and rebuilds it only when the entity set changes: rclpy calls
   :meth:`wake` whenever a node creates or destroys an entity, and :meth:`add_node` / :meth:`remove_node` do;
-- on each wake re-adds the held handles (rcl_wait clears the slots that were not ready), waits, and calls the
-  callbacks of what is ready directly: timers, subscriptions (typed and raw), services,
-  clients, guard conditions and waitables; coroutine callbacks and futures' done callbacks run as Tasks, as
-  in rclpy;
+- on each wake re-adds the held handles (rcl_wait clears the slots that were not ready), has its wait thread
+  (:class:`_WaitThread`) block in rcl_wait on them while the executor's thread sleeps on a lock, and calls
+  the callbacks of what is ready directly: timers, subscriptions (typed and raw), services, clients, guard
+  conditions and waitables; coroutine callbacks and futures' done callbacks run as Tasks, as in rclpy. An
+  rcl_wait costs about 100 us of CPU on Fast DDS whatever it waits for; the lock costs what a sleep does,
+  so a periodic tick (:meth:`LeanExecutor.every`) and a chain of local deliveries need none (the realtime
+  container: 500 -> 425 ms of CPU per second at 1 kHz, alternated runs in a slow hour);
 - polls the QoS event handlers (incompatible QoS or type, matched, deadline...: two or more per publisher
   and subscription, 30 in the control container) in a second wait set every ``EVENT_POLL`` s instead of
   waiting on them: they are reports, and re-adding them on every wake cost more than the control callbacks
   (measured: about 70 us of each wake in the container, three wakes per sample);
 - lets a callback's exception end the spin, wrapped in :class:`CallbackError`, which names the node (a
   container of several nodes says which one failed) and chains the original traceback;
-- never waits longer than ``max_wait`` s, so Python's signal handlers (run only between bytecodes, and the
-  wait is in C) take effect within that time;
+- never waits longer than ``max_wait`` s, so Python's signal handlers (run only between bytecodes) take
+  effect within that time;
 - delivers only the newest queued message of a subscription marked with :func:`newest_only` (the control
   nodes' inputs), counting the ones it skips in ``skipped`` and per subscription (:func:`superseded`, what
   a node's run summary reports: a flood of hostile messages is mostly superseded, not refused): a node
@@ -66,12 +69,9 @@ from flexlink.ros.intra import IntraProcess, LocalSubscription
 RCLPY_VERSION = "7.1.6"  # the rclpy whose internals this module uses (tests check the installed one)
 MAX_WAIT = 0.05  # s: the longest one wait lasts, so a signal is handled within about this time
 EVENT_POLL = 0.1  # s between polls of the QoS event handlers
-# s: the longest a chain of local deliveries runs before the wait set is polled (timers, services, DDS);
-# a lockstep container's chain never ends by itself
-DDS_POLL = 0.001
-# s: a periodic tick's wait ends this long before its deadline, the rest is slept (rcl_wait's timeout
-# overslept by more than a period at times on the 2-core VM, clock_nanosleep less)
-PERIODIC_EARLY = 0.0003
+# ns: the longest the wait thread's rcl_wait lasts (the executor's guard condition wakes it sooner for a
+# rebuild or shutdown; this bounds a lost wake)
+WAIT_THREAD_TIMEOUT = 1_000_000_000
 LOCAL_BATCH = 64  # local deliveries run per spin_once between two checks of the poll time
 
 
@@ -111,6 +111,56 @@ class Periodic:
         self.done = True
 
 
+class _WaitThread:
+    """The thread that blocks in rcl_wait on the executor's wait set, so the executor thread itself sleeps
+    on a lock: an rcl_wait costs about 100 us of CPU whatever it waits for (Fast DDS, 2-core VM in a slow
+    hour; with two guard conditions as with 34 entities), once per sample when the executor slept in it
+    until a realtime deadline; a lock's timed acquire costs what a sleep does, and a lockstep chain checks
+    for DDS work with a non-blocking acquire instead of a wait(0).
+
+    One wait at a time, in turns: :meth:`arm` hands it a filled wait set; ``done`` is released when its
+    wait returned, and the set is the executor's again until the next :meth:`arm`. It holds no reference to
+    the executor (an executor dropped without shutdown leaves only this thread blocked on its lock)."""
+
+    def __init__(self) -> None:
+        self.done = threading.Lock()
+        self.done.acquire()
+        self._go = threading.Lock()
+        self._go.acquire()
+        self._handle: Any = None
+        self._thread: threading.Thread | None = None
+        self.error: BaseException | None = None  # what the last wait raised, re-raised by the executor
+        self.waits = 0  # rcl_waits done (tests check that a periodic tick needs none)
+
+    def arm(self, handle: Any) -> None:
+        self._handle = handle
+        if self._thread is None:
+            self._thread = threading.Thread(target=self._run, name="flexlink-rcl-wait", daemon=True)
+            self._thread.start()
+        self._go.release()
+
+    def _run(self) -> None:
+        while True:
+            self._go.acquire()
+            handle = self._handle
+            if handle is None:
+                return
+            try:
+                handle.wait(WAIT_THREAD_TIMEOUT)  # releases the GIL
+            except BaseException as exc:  # noqa: BLE001 (handed to the executor thread)
+                self.error = exc
+            self.waits += 1
+            self.done.release()
+
+    def stop(self) -> None:
+        """End the thread (not armed: its wait has returned)."""
+        self._handle = None
+        if self._thread is not None:
+            self._go.release()
+            self._thread.join()
+            self._thread = None
+
+
 class CallbackError(FlexlinkError):
     """A node's callback raised: the spin ends; ``node`` names it, ``__cause__`` is the exception."""
 
@@ -146,9 +196,10 @@ class LeanExecutor(Executor):
         self.max_wait = max_wait
         # the nodes' local deliveries (flexlink.ros.intra); None: every message over DDS, as rclpy does
         self.intra = IntraProcess(self._wake_from_thread, audit=audit) if intra_process else None
-        self._next_poll = 0.0
         self._dirty = True
         self._ws: _WaitSet | None = None
+        self._waiter = _WaitThread()
+        self._armed = False  # the wait thread is waiting on (owns) the wait set
         self._next_event_poll = 0.0
         # held while a thread spins: shutdown() from another thread destroys the guard conditions and
         # releases the handles only after the spin has left _spin_once (releasing them under it let rcl wait
@@ -161,6 +212,11 @@ class LeanExecutor(Executor):
         self.on_idle: list = []
         self.rebuilds = 0  # how often the wait set was built (tests check it is not per wake)
         self._skipped = 0  # taken from DDS by a newest_only subscription and never handed to its callback
+
+    @property
+    def rcl_waits(self) -> int:
+        """rcl_waits done so far (by the wait thread): one per DDS wake, none per periodic tick."""
+        return self._waiter.waits
 
     @property
     def skipped(self) -> int:
@@ -188,12 +244,9 @@ class LeanExecutor(Executor):
 
     def _run_periodic(self) -> None:
         for p in self._periodic:
-            left = p.next_deadline() - time.monotonic()
-            if p.done or left > PERIODIC_EARLY:
-                continue
-            if left > 0.0:
-                time.sleep(left)  # the last stretch in clock_nanosleep, as flexlink.rt.PeriodicLoop sleeps
             now = time.monotonic()
+            if p.done or p.next_deadline() > now:
+                continue
             due = int((now - p.start_time) / p.period)
             periods = max(1, due - p.k)
             p.overruns += periods - 1
@@ -225,11 +278,21 @@ class LeanExecutor(Executor):
                 if self._guard is not None:
                     self._guard.trigger()
         with self._spin_lock:  # then clean up once it is out (rclpy destroys the guard conditions)
+            self._disarm()
             done = super().shutdown(timeout_sec)
             self._release()
+            self._waiter.stop()
         return done
 
+    def _disarm(self) -> None:
+        """Take the wait set back from the wait thread (wake it with the guard condition)."""
+        if self._armed:
+            self._wake_from_thread()
+            self._waiter.done.acquire()
+            self._armed = False
+
     def _release(self) -> None:
+        self._disarm()
         if self._ws is not None:
             self._ws.stack.close()
             self._ws = None
@@ -319,33 +382,35 @@ class LeanExecutor(Executor):
         self._run_tasks()
         if self._periodic:
             self._run_periodic()
-        intra = self.intra
-        if intra is not None and intra.ready and time.monotonic() < self._next_poll:
-            with self._work_tracker:  # a chain of local deliveries: no wait set until the next poll
-                intra.dispatch(self._guarded, LOCAL_BATCH)
-            self._run_tasks()
-            return
         ws = self._ws if not self._dirty and self._ws is not None else self._build()
-        wait = self.max_wait if timeout_sec is None or timeout_sec < 0 else min(timeout_sec, self.max_wait)
-        if intra is not None and intra.ready:
-            wait = 0.0
-        elif self._periodic:  # not past the next deadline
-            wait = max(0.0, min(wait, min(p.next_deadline() for p in self._periodic) - PERIODIC_EARLY
-                                - time.monotonic()))
-        if wait > 0.0:
-            for idle in self.on_idle:
-                idle()
-        handle = ws.handle
-        handle.clear_entities()
-        try:
-            for add, h in ws.adds:
-                add(h)
-            for waitable, _ in ws.waitables:
-                waitable.add_to_wait_set(handle)
-        except InvalidHandle:  # another thread destroyed an entity since the build: build again
-            self._dirty = True
+        if not self._armed and not self._arm(ws):
             return
-        handle.wait(int(wait * 1e9))
+        done = self._waiter.done
+        intra = self.intra
+        if intra is not None and intra.ready:
+            if not done.acquire(False):  # a chain of local deliveries, until DDS has something
+                with self._work_tracker:
+                    intra.dispatch(self._guarded, LOCAL_BATCH)
+                self._run_tasks()
+                return
+        else:
+            wait = self.max_wait
+            if timeout_sec is not None and timeout_sec >= 0:
+                wait = min(timeout_sec, wait)
+            if self._periodic:  # not past the next deadline
+                wait = max(0.0, min(wait, min(p.next_deadline() for p in self._periodic) - time.monotonic()))
+            if wait > 0.0:
+                for idle in self.on_idle:
+                    idle()
+            # a timed acquire ends at its deadline as clock_nanosleep does (rcl_wait's timeout overslept by
+            # more than a period at times on the 2-core VM); a signal interrupts it
+            if not (done.acquire(True, wait) if wait > 0.0 else done.acquire(False)):
+                self._poll_events_due(ws)
+                return
+        self._armed = False  # the wait returned: the wait set is this thread's until the next _arm
+        if (error := self._waiter.error) is not None:
+            self._waiter.error = None
+            raise error
         if self._is_shutdown:
             raise ShutdownException()
         if not self._context.ok():
@@ -354,12 +419,30 @@ class LeanExecutor(Executor):
             self._dispatch(ws)
             if intra is not None:
                 intra.dispatch(self._guarded, LOCAL_BATCH)
-            now = time.monotonic()
-            self._next_poll = now + DDS_POLL
-            if ws.events is not None and now >= self._next_event_poll:
-                self._next_event_poll = now + EVENT_POLL
-                self._poll_events(ws)
+            self._poll_events_due(ws)
         self._run_tasks()
+
+    def _arm(self, ws: _WaitSet) -> bool:
+        """Re-add the held handles (rcl_wait cleared the slots that were not ready) and hand the wait set to
+        the wait thread; False if another thread destroyed an entity since the build (built again next)."""
+        handle = ws.handle
+        handle.clear_entities()
+        try:
+            for add, h in ws.adds:
+                add(h)
+            for waitable, _ in ws.waitables:
+                waitable.add_to_wait_set(handle)
+        except InvalidHandle:
+            self._dirty = True
+            return False
+        self._armed = True
+        self._waiter.arm(handle)
+        return True
+
+    def _poll_events_due(self, ws: _WaitSet) -> None:
+        if ws.events is not None and (now := time.monotonic()) >= self._next_event_poll:
+            self._next_event_poll = now + EVENT_POLL
+            self._poll_events(ws)
 
     def _poll_events(self, ws: _WaitSet) -> None:
         events = ws.events

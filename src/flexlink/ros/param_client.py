@@ -21,7 +21,7 @@ from rclpy.parameter import Parameter, get_parameter_value, parameter_value_to_p
 from rclpy.parameter_client import AsyncParameterClient
 from rclpy.task import Future
 
-from flexlink.errors import FlexlinkError, ParameterError
+from flexlink.errors import FlexlinkError, InputError, ParameterError
 
 RESEND_S = 1.0  # s before the first resend of an unanswered request (then doubling)
 
@@ -40,6 +40,10 @@ _TYPE_NAMES = {
 
 class ParamError(FlexlinkError):
     """The node did not answer; the message says which request."""
+
+
+class ParamNodeUnknown(ParamError, InputError):
+    """No node of that name on the graph (CLI exit 2, with the names there are)."""
 
 
 class ParamRefused(ParamError, ParameterError):
@@ -72,11 +76,16 @@ class ParamClient:
 
     def __enter__(self) -> ParamClient:
         if not self._client.wait_for_services(timeout_sec=self.timeout):
+            nodes = sorted({"/".join((ns.rstrip("/"), name)) for name, ns in
+                            self._node.get_node_names_and_namespaces()} - {"/flexlink_param_client"})
             self.close()
-            raise ParamError(
-                f"node {self.remote!r} not found: its parameter services did not appear "
-                f"within {self.timeout:g} s (check the name, namespace and ROS_DOMAIN_ID)"
-            )
+            remote = self.remote if self.remote.startswith("/") else "/" + self.remote
+            if remote not in nodes:  # a name that is not on the graph: the user's input (exit 2)
+                raise ParamNodeUnknown(
+                    f"node {self.remote!r} not found within {self.timeout:g} s; nodes: "
+                    f"{', '.join(nodes) or 'none'} (check the name, namespace and ROS_DOMAIN_ID)")
+            raise ParamError(f"node {self.remote!r} is on the graph but its parameter services did not "
+                             f"answer within {self.timeout:g} s")
         return self
 
     def __exit__(self, *exc: object) -> None:
