@@ -3,12 +3,19 @@
 The loop's samples (joint_states) carry their sample time. A node accepts a sample whose stamp comes after
 the last one it accepted, by at most ``max_gap``; the first sample starts the line. A stamp equal to the
 last is a duplicate (the plant re-sends state 0 until the loop closes); one before it is refused. A stamp
-more than ``max_gap`` ahead is *held*: a bad stamp (a foreign publisher's sample stamped an hour ahead) and
-a real gap (a stalled plant) look alike until the next sample, which tells them apart. If the next sample
-follows the held one (within ``max_gap``), time really moved on and both are used, in order; otherwise the
-held one is refused and the next is judged against the old line. A refused sample changes nothing: not the
-last stamp, not the time origin. So whatever one message holds, it changes the loop for at most the sample
-it came with (docs/nodes.md, "Time lines").
+more than ``max_gap`` ahead is a real gap (a stalled plant) only if the line was silent that long: no
+sample taken for more than ``max_gap`` of this node's monotonic clock. One that comes while the line is
+alive is refused at once (a foreign publisher's sample stamped an hour ahead, or a second publisher's line
+of them: before this check, two such samples 5 ms apart confirmed each other while the plant's samples kept
+coming, and the controller took the hour-ahead line as "now"). After a silence the sample is *held*: a bad
+stamp and a real gap look alike until the next sample, which tells them apart. If the next sample follows
+the held one (within ``max_gap``), time really moved on and both are used, in order; otherwise the held one
+is refused and the next is judged against the old line. A sample behind the line after a silence is held
+the same way (a restarted plant). A line that refuses everything is therefore silent, and after ``max_gap``
+the next sample off the line is held and judged: no input is locked out for good. A refused sample
+changes nothing: not the last stamp, not the time origin. So whatever one message holds, it changes the
+loop for at most the sample it came with, while the plant's samples keep coming (docs/nodes.md, "Time
+lines").
 """
 
 from __future__ import annotations
@@ -44,10 +51,13 @@ class TimeLine(Generic[T]):
     def __init__(self, max_gap_ns: int) -> None:
         self.max_gap_ns = max_gap_ns
         self.last_ns: int | None = None  # the newest accepted stamp
+        self._alive_ns = 0  # monotonic time [ns] the line last took a sample (or a duplicate of one)
         self._held: tuple[int, T] | None = None
 
-    def offer(self, ns: int, item: T) -> Offer[T]:
-        """Judge the sample stamped ``ns``; ``item`` comes back in :attr:`Offer.use` when it is taken."""
+    def offer(self, ns: int, item: T, now_ns: int | None = None) -> Offer[T]:
+        """Judge the sample stamped ``ns`` that arrived at ``now_ns`` (monotonic; default: now); ``item``
+        comes back in :attr:`Offer.use` when it is taken."""
+        now = time.monotonic_ns() if now_ns is None else now_ns
         out: Offer[T] = Offer()
         held, self._held = self._held, None
         if held is not None:
@@ -59,19 +69,28 @@ class TimeLine(Generic[T]):
                 last = self.last_ns
                 assert last is not None  # a sample is held only behind an accepted one
                 out.refused.append(
-                    f"stamp {held_ns * 1e-9:.6f} s was {(held_ns - last) * 1e-9:.3f} s after the last "
+                    f"stamp {held_ns * 1e-9:.6f} s was {(held_ns - last) * 1e-9:.3f} s from the last "
                     f"({last * 1e-9:.6f} s), beyond max_gap = {self.max_gap_ns * 1e-9:g} s, and the next "
                     "sample is not after it")
         last = self.last_ns
         if last is None or 0 < ns - last <= self.max_gap_ns:
             self.last_ns = ns
+            self._alive_ns = now
             out.use.append(item)
         elif ns == last:
+            self._alive_ns = now
             out.duplicate = True
+        elif (silent := now - self._alive_ns) > self.max_gap_ns:
+            # after a silence, ahead (a real gap) or behind (a restarted plant, a line taken over by a bad
+            # one while the plant was starved): held, the next sample tells
+            self._held = (ns, item)
         elif ns < last:
             out.refused.append(f"time went backwards: stamp {ns * 1e-9:.6f} s after {last * 1e-9:.6f} s")
         else:
-            self._held = (ns, item)  # a bad stamp or a real gap: the next sample tells
+            out.refused.append(
+                f"stamp {ns * 1e-9:.6f} s is {(ns - last) * 1e-9:.3f} s after the last "
+                f"({last * 1e-9:.6f} s), which came {silent * 1e-9:.3f} s ago: a gap beyond max_gap = "
+                f"{self.max_gap_ns * 1e-9:g} s while the line is alive")
         return out
 
     def ahead(self, ns: int) -> bool:

@@ -4,6 +4,7 @@ retuning through the parameter service."""
 from __future__ import annotations
 
 import math
+import time
 
 import pytest
 from sensor_msgs.msg import JointState
@@ -118,6 +119,13 @@ def test_a_gap_advances_the_observer_by_the_stamp_difference_and_a_far_future_st
     assert (est.x1_hat, est.x2_hat, est.f_hat) == core.update(0.0103, 0.2)
 
 
+def stall(seconds: float) -> None:
+    """The plant's stall itself, the fault this test plays (not synchronisation): its samples stop for
+    ``seconds`` of wall time, and the time line takes a jump only after a silence (flexlink.timeline); a
+    slower machine makes the silence longer, which changes nothing."""
+    time.sleep(seconds)
+
+
 def test_a_real_gap_is_bridged_once_the_next_sample_follows_it(eso_graph):
     # a starved realtime plant stalled 0.144 s: the sample after the stall is held (it could be a bad stamp),
     # the next one, 1 ms later, shows time moved on, and both are used: the observer crosses the gap with
@@ -127,6 +135,7 @@ def test_a_real_gap_is_bridged_once_the_next_sample_follows_it(eso_graph):
     for k in range(3):
         send(state(k, 0.01 + 1e-4 * k, 0.2), k + 1)
         core.update(0.01 + 1e-4 * k, 0.2)
+    stall(0.144)
     send.publish(state(146, 0.03, 0.2))  # 0.144 s after sample 2: held, nothing published yet
     est = send(state(147, 0.0302, 0.2), 5)
     assert [to_ns(e.header.stamp) for e in estimates.snapshot()[-2:]] == [146_000_000, 147_000_000]
@@ -139,6 +148,7 @@ def test_a_gap_beyond_the_restart_gap_restarts_the_observer_at_the_measured_angl
     node, send, _ = eso_graph
     send(state(0, 0.01, 0.2), 1)
     send(state(1, 0.0101, 0.2), 2)
+    stall(0.2)  # longer than max_gap: what the time line needs to take a jump for a restart
     send.publish(state(5001, 0.5, 0.0))  # 5 s later: a restarted plant
     est = send(state(5002, 0.5, 0.0), 4)
     restarted = ESO(DEFAULTS["omega0"], DEFAULTS["b0"], DEFAULTS["h"], x1=0.5)

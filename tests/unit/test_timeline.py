@@ -31,25 +31,73 @@ def test_a_stamp_behind_is_refused_and_changes_nothing():
     assert tl.offer(6 * MS, 6).use == [6]
 
 
-def test_one_stamp_an_hour_ahead_is_refused_when_the_next_sample_is_back_on_the_line():
+def test_one_stamp_an_hour_ahead_while_the_line_is_alive_is_refused_at_once():
     tl = line()
     for k in range(3):
-        tl.offer(k * MS, k)
-    hostile = tl.offer(3_600_000 * MS, -1)
+        tl.offer(k * MS, k, now_ns=k * MS)  # arrival times: a realtime plant's samples, 1 ms apart
+    hostile = tl.offer(3_600_000 * MS, -1, now_ns=2 * MS + MS // 2)
+    assert hostile.use == [] and "while the line is alive" in hostile.refused[0] and tl.last_ns == 2 * MS
+    assert tl.offer(3 * MS, 3, now_ns=3 * MS).use == [3]
+
+
+def test_a_second_publishers_line_an_hour_ahead_cannot_confirm_itself():
+    # its samples follow each other (within max_gap), as the plant's do: before the liveness rule two of
+    # them confirmed each other and the line jumped an hour
+    tl = line()
+    taken = []
+    for k in range(200):
+        taken += tl.offer(k * MS, k, now_ns=k * MS).use
+        foreign = tl.offer(3_600_000 * MS + k * MS, -k, now_ns=k * MS + MS // 2)
+        assert foreign.use == [] and foreign.refused
+    assert taken == list(range(200)) and tl.last_ns == 199 * MS
+
+
+def test_after_a_silence_a_stamp_an_hour_ahead_is_held_and_refused_when_the_next_is_back_on_the_line():
+    tl = line()
+    for k in range(3):
+        tl.offer(k * MS, k, now_ns=k * MS)
+    hostile = tl.offer(3_600_000 * MS, -1, now_ns=150 * MS)  # nothing came for 148 ms
     assert hostile.use == [] and hostile.refused == [] and tl.last_ns == 2 * MS  # held, nothing moved
     assert tl.ahead(3_600_000 * MS) and not tl.ahead(3 * MS)
-    nxt = tl.offer(3 * MS, 3)
-    assert nxt.use == [3] and "3599.998 s after the last" in nxt.refused[0]
+    nxt = tl.offer(3 * MS, 3, now_ns=151 * MS)
+    assert nxt.use == [3] and "3599.998 s from the last" in nxt.refused[0]
     assert "beyond max_gap" in nxt.refused[0]
     assert tl.last_ns == 3 * MS
 
 
 def test_a_real_gap_is_bridged_when_the_next_sample_follows_it():
     tl = line()
-    tl.offer(0, 0)
-    assert tl.offer(144 * MS, 144).use == []  # a stalled plant's first sample after the stall: held
-    resumed = tl.offer(145 * MS, 145)
+    tl.offer(0, 0, now_ns=0)
+    # a stalled plant's first sample after the stall (the line was silent as long): held
+    assert tl.offer(144 * MS, 144, now_ns=144 * MS).use == []
+    resumed = tl.offer(145 * MS, 145, now_ns=145 * MS)
     assert resumed.use == [144, 145] and resumed.refused == [] and tl.last_ns == 145 * MS
+
+
+def test_a_line_that_refuses_everything_takes_the_new_line_after_a_silence():
+    # a bag played at twice its speed across a recorded 0.5 s gap: the jump comes after 0.25 s of wall time,
+    # sooner than it could have; every sample is refused until the line has been silent for max_gap
+    tl = line()
+    tl.offer(0, 0, now_ns=0)
+    for k in range(100):  # samples 2 ms apart in their stamps, 1 ms apart in arrival, from 1 ms on
+        assert tl.offer(500 * MS + 2 * k * MS, k, now_ns=(k + 1) * MS).use == []
+    held = tl.offer(700 * MS, 100, now_ns=101 * MS)
+    assert held.use == [] and held.refused == []  # silent 101 ms: held
+    assert tl.offer(702 * MS, 101, now_ns=102 * MS).use == [100, 101] and tl.last_ns == 702 * MS
+
+
+def test_a_line_taken_over_while_the_plant_was_starved_comes_back_after_a_silence():
+    # the plant starved (no sample for 150 ms) while a second publisher's line an hour ahead kept coming:
+    # that line is taken (nothing tells it from a real gap); once it stops, the plant's samples, behind it,
+    # are refused for max_gap and then taken again: not locked out
+    tl = line()
+    tl.offer(0, 0, now_ns=0)
+    tl.offer(3_600_000 * MS, -1, now_ns=150 * MS)
+    assert tl.offer(3_600_001 * MS, -2, now_ns=151 * MS).use == [-1, -2]
+    for k in range(100):  # the plant's samples, 1 ms apart: refused while the hour-ahead line is recent
+        assert tl.offer((152 + k) * MS, k, now_ns=(152 + k) * MS).use == []
+    assert tl.offer(252 * MS, 100, now_ns=252 * MS).use == []  # silent 101 ms: held
+    assert tl.offer(253 * MS, 101, now_ns=253 * MS).use == [100, 101] and tl.last_ns == 253 * MS
 
 
 def test_the_first_sample_starts_the_line_wherever_it_is():

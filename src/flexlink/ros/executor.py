@@ -72,6 +72,7 @@ EVENT_POLL = 0.1  # s between polls of the QoS event handlers
 # ns: the longest the wait thread's rcl_wait lasts (the executor's guard condition wakes it sooner for a
 # rebuild or shutdown; this bounds a lost wake)
 WAIT_THREAD_TIMEOUT = 1_000_000_000
+DISARM_POLL = 0.01  # s between wakes of the wait thread while taking the wait set back
 LOCAL_BATCH = 64  # local deliveries run per spin_once between two checks of the poll time
 
 
@@ -113,50 +114,68 @@ class Periodic:
 
 class _WaitThread:
     """The thread that blocks in rcl_wait on the executor's wait set, so the executor thread itself sleeps
-    on a lock: an rcl_wait costs about 100 us of CPU whatever it waits for (Fast DDS, 2-core VM in a slow
-    hour; with two guard conditions as with 34 entities), once per sample when the executor slept in it
-    until a realtime deadline; a lock's timed acquire costs what a sleep does, and a lockstep chain checks
-    for DDS work with a non-blocking acquire instead of a wait(0).
+    on a condition variable: an rcl_wait costs about 100 us of CPU whatever it waits for (Fast DDS, 2-core
+    VM in a slow hour; with two guard conditions as with 34 entities), once per sample when the executor
+    slept in it until a realtime deadline; a timed wait on a lock costs what a sleep does, and a lockstep
+    chain checks for DDS work without a wait(0).
 
-    One wait at a time, in turns: :meth:`arm` hands it a filled wait set; ``done`` is released when its
-    wait returned, and the set is the executor's again until the next :meth:`arm`. It holds no reference to
-    the executor (an executor dropped without shutdown leaves only this thread blocked on its lock)."""
+    One wait at a time, in turns, as a state under one lock (a signal may interrupt the executor thread
+    anywhere, and the state stays right): ``idle``, the wait set is the executor's; :meth:`arm` hands it a
+    filled set (``armed``); its wait returned (``done``), and :meth:`collect` gives the set back (``idle``).
+    It holds no reference to the executor (an executor dropped without shutdown leaves only this thread,
+    blocked)."""
 
     def __init__(self) -> None:
-        self.done = threading.Lock()
-        self.done.acquire()
-        self._go = threading.Lock()
-        self._go.acquire()
+        self._cv = threading.Condition(threading.Lock())
+        self.state = "idle"
         self._handle: Any = None
+        self._stop = False
         self._thread: threading.Thread | None = None
         self.error: BaseException | None = None  # what the last wait raised, re-raised by the executor
         self.waits = 0  # rcl_waits done (tests check that a periodic tick needs none)
 
     def arm(self, handle: Any) -> None:
-        self._handle = handle
-        if self._thread is None:
-            self._thread = threading.Thread(target=self._run, name="flexlink-rcl-wait", daemon=True)
-            self._thread.start()
-        self._go.release()
+        with self._cv:
+            self._handle, self.state = handle, "armed"
+            if self._thread is None:
+                self._thread = threading.Thread(target=self._run, name="flexlink-rcl-wait", daemon=True)
+                self._thread.start()
+            self._cv.notify_all()
+
+    def collect(self, timeout: float) -> bool:
+        """Wait up to ``timeout`` s for the armed wait to return; True if it did (the set is idle again)."""
+        with self._cv:
+            if self.state == "armed" and timeout > 0.0:
+                self._cv.wait(timeout)
+            if self.state == "done":
+                self.state = "idle"
+                return True
+            return False
 
     def _run(self) -> None:
         while True:
-            self._go.acquire()
-            handle = self._handle
-            if handle is None:
-                return
+            with self._cv:
+                while self.state != "armed" and not self._stop:
+                    self._cv.wait()
+                if self._stop:
+                    return
+                handle = self._handle
             try:
                 handle.wait(WAIT_THREAD_TIMEOUT)  # releases the GIL
             except BaseException as exc:  # noqa: BLE001 (handed to the executor thread)
                 self.error = exc
-            self.waits += 1
-            self.done.release()
+            with self._cv:
+                self.waits += 1
+                self.state = "done"
+                self._cv.notify_all()
 
     def stop(self) -> None:
-        """End the thread (not armed: its wait has returned)."""
-        self._handle = None
+        """End the thread (the wait set idle)."""
+        with self._cv:
+            self._stop = True
+            self._handle = None
+            self._cv.notify_all()
         if self._thread is not None:
-            self._go.release()
             self._thread.join()
             self._thread = None
 
@@ -199,7 +218,6 @@ class LeanExecutor(Executor):
         self._dirty = True
         self._ws: _WaitSet | None = None
         self._waiter = _WaitThread()
-        self._armed = False  # the wait thread is waiting on (owns) the wait set
         self._next_event_poll = 0.0
         # held while a thread spins: shutdown() from another thread destroys the guard conditions and
         # releases the handles only after the spin has left _spin_once (releasing them under it let rcl wait
@@ -286,10 +304,9 @@ class LeanExecutor(Executor):
 
     def _disarm(self) -> None:
         """Take the wait set back from the wait thread (wake it with the guard condition)."""
-        if self._armed:
+        waiter = self._waiter
+        while waiter.state != "idle" and not waiter.collect(DISARM_POLL):
             self._wake_from_thread()
-            self._waiter.done.acquire()
-            self._armed = False
 
     def _release(self) -> None:
         self._disarm()
@@ -380,15 +397,17 @@ class LeanExecutor(Executor):
         if self._is_shutdown:
             raise ShutdownException()
         self._run_tasks()
+        # entity changes first: a publisher created since the last build is wrapped for local delivery
+        # before a tick publishes on it (else that message went over DDS, after the local ones)
+        ws = self._ws if not self._dirty and self._ws is not None else self._build()
         if self._periodic:
             self._run_periodic()
-        ws = self._ws if not self._dirty and self._ws is not None else self._build()
-        if not self._armed and not self._arm(ws):
+        waiter = self._waiter
+        if waiter.state == "idle" and not self._arm(ws):
             return
-        done = self._waiter.done
         intra = self.intra
         if intra is not None and intra.ready:
-            if not done.acquire(False):  # a chain of local deliveries, until DDS has something
+            if not waiter.collect(0.0):  # a chain of local deliveries, until DDS has something
                 with self._work_tracker:
                     intra.dispatch(self._guarded, LOCAL_BATCH)
                 self._run_tasks()
@@ -402,14 +421,13 @@ class LeanExecutor(Executor):
             if wait > 0.0:
                 for idle in self.on_idle:
                     idle()
-            # a timed acquire ends at its deadline as clock_nanosleep does (rcl_wait's timeout overslept by
-            # more than a period at times on the 2-core VM); a signal interrupts it
-            if not (done.acquire(True, wait) if wait > 0.0 else done.acquire(False)):
+            # a timed wait ends at its deadline as clock_nanosleep does (rcl_wait's timeout overslept by more
+            # than a period at times on the 2-core VM); a signal interrupts it
+            if not waiter.collect(wait):
                 self._poll_events_due(ws)
                 return
-        self._armed = False  # the wait returned: the wait set is this thread's until the next _arm
-        if (error := self._waiter.error) is not None:
-            self._waiter.error = None
+        if (error := waiter.error) is not None:  # the wait returned: the set is this thread's until _arm
+            waiter.error = None
             raise error
         if self._is_shutdown:
             raise ShutdownException()
@@ -435,7 +453,6 @@ class LeanExecutor(Executor):
         except InvalidHandle:
             self._dirty = True
             return False
-        self._armed = True
         self._waiter.arm(handle)
         return True
 
