@@ -311,13 +311,15 @@ def test_every_ticks_at_absolute_deadlines_on_the_executor_thread_and_its_publis
     assert periodic.done and ticks[-1][0] == max(k for k, _, _, _ in ticks)  # ended at its False
 
 
-def test_the_wait_thread_hands_dds_messages_over_and_ends_at_shutdown(ros):
+def test_while_ticks_sleep_the_wait_thread_hands_dds_messages_over_and_ends_at_shutdown(ros):
     node = Node("lean_wait_thread", context=ros.context)
     got: list[float] = []
     sub = node.create_subscription(Float64, "lean_wait_thread", lambda m: got.append(m.data), 10)
     before = set(threading.enumerate())
     executor = LeanExecutor(context=ros.context)
     executor.add_node(node)
+    ticks: list[int] = []
+    executor.every(0.02, lambda k, periods: ticks.append(k) or True, node)
     pub = ros.helper.create_publisher(Float64, "lean_wait_thread", 10)  # another node: over DDS
     wait_for(lambda: sub.get_publisher_count() == 1 and pub.get_subscription_count() == 1, what="matching")
     pub.publish(Float64(data=1.5))

@@ -185,7 +185,7 @@ def test_play_while_recording_reproduces_payloads_and_order(ros_env, tmp_path):
         (["bag", "record", "nope", "-o", "/tmp/x"], "unknown: nope"),
         (["bag", "info", "/no/such/bag"], "no such bag"),
         (["bag", "play", "/no/such/bag"], "no such bag"),
-        (["bag", "play", str(REFERENCE), "--rate", "0"], "--rate must be > 0"),
+        (["bag", "play", str(REFERENCE), "--rate", "0"], "argument --rate: must be finite and > 0"),
         (["bag", "play", str(REFERENCE), "--topics", "/nope"], "no topic"),
     ],
 )

@@ -8,13 +8,15 @@ trivial nodes: 950 lockstep steps/s, 6 % of realtime deadlines met). This execut
 - builds one ``_rclpy.WaitSet`` sized for the nodes' entities, with their handles held (so no entity can be
   destroyed while it is in the wait set), and rebuilds it only when the entity set changes: rclpy calls
   :meth:`wake` whenever a node creates or destroys an entity, and :meth:`add_node` / :meth:`remove_node` do;
-- on each wake re-adds the held handles (rcl_wait clears the slots that were not ready), has its wait thread
-  (:class:`_WaitThread`) block in rcl_wait on them while the executor's thread sleeps on a lock, and calls
-  the callbacks of what is ready directly: timers, subscriptions (typed and raw), services, clients, guard
-  conditions and waitables; coroutine callbacks and futures' done callbacks run as Tasks, as in rclpy. An
-  rcl_wait costs about 100 us of CPU on Fast DDS whatever it waits for; the lock costs what a sleep does,
-  so a periodic tick (:meth:`LeanExecutor.every`) and a chain of local deliveries need none (the realtime
-  container: 500 -> 425 ms of CPU per second at 1 kHz, alternated runs in a slow hour);
+- on each wake re-adds the held handles (rcl_wait clears the slots that were not ready), waits, and calls the
+  callbacks of what is ready directly: timers, subscriptions (typed and raw), services, clients, guard
+  conditions and waitables; coroutine callbacks and futures' done callbacks run as Tasks, as in rclpy;
+- while periodic ticks (:meth:`LeanExecutor.every`, the realtime plant) sleep to their deadlines, lets a
+  thread of its own (:class:`_WaitThread`) block in rcl_wait and sleeps on a condition variable: an rcl_wait
+  costs about 100 us of CPU on Fast DDS whatever it waits for, a timed wait on a lock what a sleep does (the
+  realtime container: 500 -> 425 ms of CPU per second at 1 kHz, alternated runs in a slow hour). A process
+  woken by DDS waits in rcl_wait itself: a wait thread would add a thread switch to each of its wakes (the
+  virtual rig's control container answered fewer samples with it);
 - polls the QoS event handlers (incompatible QoS or type, matched, deadline...: two or more per publisher
   and subscription, 30 in the control container) in a second wait set every ``EVENT_POLL`` s instead of
   waiting on them: they are reports, and re-adding them on every wake cost more than the control callbacks
@@ -72,8 +74,11 @@ EVENT_POLL = 0.1  # s between polls of the QoS event handlers
 # ns: the longest the wait thread's rcl_wait lasts (the executor's guard condition wakes it sooner for a
 # rebuild or shutdown; this bounds a lost wake)
 WAIT_THREAD_TIMEOUT = 1_000_000_000
+# s: the longest a chain of local deliveries runs before the wait set is polled (timers, services, DDS),
+# when no wait thread waits on it; a lockstep container's chain never ends by itself
+DDS_POLL = 0.001
 DISARM_POLL = 0.01  # s between wakes of the wait thread while taking the wait set back
-LOCAL_BATCH = 64  # local deliveries run per spin_once between two checks of the poll time
+LOCAL_BATCH = 64  # local deliveries run per spin_once between two checks for DDS work
 
 
 def newest_only(subscription: Subscription) -> Subscription:
@@ -217,7 +222,8 @@ class LeanExecutor(Executor):
         self.intra = IntraProcess(self._wake_from_thread, audit=audit) if intra_process else None
         self._dirty = True
         self._ws: _WaitSet | None = None
-        self._waiter = _WaitThread()
+        self._waiter = _WaitThread()  # waits while periodic ticks sleep to their deadlines (see _spin_once)
+        self._next_poll = 0.0
         self._next_event_poll = 0.0
         # held while a thread spins: shutdown() from another thread destroys the guard conditions and
         # releases the handles only after the spin has left _spin_once (releasing them under it let rcl wait
@@ -233,7 +239,7 @@ class LeanExecutor(Executor):
 
     @property
     def rcl_waits(self) -> int:
-        """rcl_waits done so far (by the wait thread): one per DDS wake, none per periodic tick."""
+        """rcl_waits the wait thread did so far: one per DDS wake while periodic ticks run, none per tick."""
         return self._waiter.waits
 
     @property
@@ -305,8 +311,9 @@ class LeanExecutor(Executor):
     def _disarm(self) -> None:
         """Take the wait set back from the wait thread (wake it with the guard condition)."""
         waiter = self._waiter
-        while waiter.state != "idle" and not waiter.collect(DISARM_POLL):
+        while waiter.state != "idle":
             self._wake_from_thread()
+            waiter.collect(DISARM_POLL)
 
     def _release(self) -> None:
         self._disarm()
@@ -403,14 +410,17 @@ class LeanExecutor(Executor):
         if self._periodic:
             self._run_periodic()
         waiter = self._waiter
-        if waiter.state == "idle" and not self._arm(ws):
-            return
         intra = self.intra
         if intra is not None and intra.ready:
-            if not waiter.collect(0.0):  # a chain of local deliveries, until DDS has something
+            # a chain of local deliveries, until DDS has something: the wait thread's answer if it waits,
+            # else a wait(0) at most every DDS_POLL s (a lockstep container's chain never ends by itself)
+            dds = waiter.collect(0.0) if waiter.state != "idle" else time.monotonic() >= self._next_poll
+            if not dds:
                 with self._work_tracker:
                     intra.dispatch(self._guarded, LOCAL_BATCH)
                 self._run_tasks()
+                return
+            if waiter.state == "idle" and not self._wait_here(ws, 0.0):
                 return
         else:
             wait = self.max_wait
@@ -421,14 +431,19 @@ class LeanExecutor(Executor):
             if wait > 0.0:
                 for idle in self.on_idle:
                     idle()
-            # a timed wait ends at its deadline as clock_nanosleep does (rcl_wait's timeout overslept by more
-            # than a period at times on the 2-core VM); a signal interrupts it
-            if not waiter.collect(wait):
-                self._poll_events_due(ws)
+            if self._periodic:
+                # sleep to the deadline on the wait thread's condition (it ends there as clock_nanosleep
+                # does; rcl_wait's timeout overslept by more than a period at times on the 2-core VM)
+                if waiter.state == "idle" and not self._arm(ws):
+                    return
+                if not waiter.collect(wait):
+                    self._poll_events_due(ws)
+                    return
+                if (error := waiter.error) is not None:
+                    waiter.error = None
+                    raise error
+            elif not self._wait_here(ws, wait):
                 return
-        if (error := waiter.error) is not None:  # the wait returned: the set is this thread's until _arm
-            waiter.error = None
-            raise error
         if self._is_shutdown:
             raise ShutdownException()
         if not self._context.ok():
@@ -437,12 +452,13 @@ class LeanExecutor(Executor):
             self._dispatch(ws)
             if intra is not None:
                 intra.dispatch(self._guarded, LOCAL_BATCH)
+            self._next_poll = time.monotonic() + DDS_POLL
             self._poll_events_due(ws)
         self._run_tasks()
 
-    def _arm(self, ws: _WaitSet) -> bool:
-        """Re-add the held handles (rcl_wait cleared the slots that were not ready) and hand the wait set to
-        the wait thread; False if another thread destroyed an entity since the build (built again next)."""
+    def _fill(self, ws: _WaitSet) -> bool:
+        """Re-add the held handles (rcl_wait cleared the slots that were not ready); False if another thread
+        destroyed an entity since the build (built again next)."""
         handle = ws.handle
         handle.clear_entities()
         try:
@@ -453,7 +469,22 @@ class LeanExecutor(Executor):
         except InvalidHandle:
             self._dirty = True
             return False
-        self._waiter.arm(handle)
+        return True
+
+    def _arm(self, ws: _WaitSet) -> bool:
+        """Hand the filled wait set to the wait thread."""
+        if not self._fill(ws):
+            return False
+        self._waiter.arm(ws.handle)
+        return True
+
+    def _wait_here(self, ws: _WaitSet, wait: float) -> bool:
+        """rcl_wait on this thread (a process woken by DDS: the wait thread would add a thread switch per
+        wake); False if the set could not be filled."""
+        self._disarm()  # the periodic ticks that used the wait thread have ended
+        if not self._fill(ws):
+            return False
+        ws.handle.wait(int(wait * 1e9))
         return True
 
     def _poll_events_due(self, ws: _WaitSet) -> None:
