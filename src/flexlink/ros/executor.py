@@ -121,8 +121,8 @@ class _WaitThread:
     """The thread that blocks in rcl_wait on the executor's wait set, so the executor thread itself sleeps
     on a condition variable: an rcl_wait costs about 100 us of CPU whatever it waits for (Fast DDS, 2-core
     VM in a slow hour; with two guard conditions as with 34 entities), once per sample when the executor
-    slept in it until a realtime deadline; a timed wait on a lock costs what a sleep does, and a lockstep
-    chain checks for DDS work without a wait(0).
+    slept in it until a realtime deadline; a timed wait on a lock costs what a sleep does, and the chain of
+    local deliveries after a tick checks for DDS work without a wait(0).
 
     One wait at a time, in turns, as a state under one lock (a signal may interrupt the executor thread
     anywhere, and the state stays right): ``idle``, the wait set is the executor's; :meth:`arm` hands it a
