@@ -1025,28 +1025,34 @@ def _disk_full() -> Outcome:
 
 
 # --- two hosts ------------------------------------------------------------------------------------------
+TWO_HOST_RUNS = 10  # the cut is repeated: 2 of 6 runs once showed a voltage again after the trip (issue 14)
+
+
 @case(
     "link",
-    "rig and control on two hosts (network namespaces, veth): the link cut for 2 s, then restored",
-    "0 V within command_timeout + 2 samples, latched while the link is down; re-armed after the restore",
+    f"rig and control on two hosts (network namespaces, veth): the link cut for 2 s, then restored, "
+    f"{TWO_HOST_RUNS} times",
+    "each time: 0 V within command_timeout + 2 samples, every status at 0 V while the link is down; re-armed "
+    "after the restore",
+    injected=TWO_HOST_RUNS,
 )
 def _two_hosts() -> Outcome:
     test = ROOT / "tests" / "ros" / "test_two_hosts.py"
-    done = subprocess.run(
-        [sys.executable, "-m", "pytest", "-q", "-s", "-p", "no:cacheprovider", str(test)],
-        capture_output=True,
-        text=True,
-        timeout=600,
-        cwd=ROOT,
-    )
-    lines = [
-        line
-        for line in done.stdout.splitlines()
-        if "0 V at" in line or "passed" in line or "skipped" in line or "failed" in line
-    ]
-    return Outcome(
-        "; ".join(lines) or done.stdout[-300:], done.returncode == 0 and "skipped" not in done.stdout
-    )
+    runs = []
+    for _ in range(TWO_HOST_RUNS):
+        done = subprocess.run(
+            [sys.executable, "-m", "pytest", "-q", "-s", "-p", "no:cacheprovider", str(test)],
+            capture_output=True,
+            text=True,
+            timeout=600,
+            cwd=ROOT,
+        )
+        said = [line for line in done.stdout.splitlines() if "0 V at" in line or "Error" in line]
+        ok = done.returncode == 0 and "skipped" not in done.stdout
+        runs.append((ok, said[0] if said else done.stdout[-200:]))
+    passed = sum(ok for ok, _ in runs)
+    return Outcome(f"{passed} of {len(runs)}: " + "; ".join(line for _, line in runs), passed == len(runs),
+                   {"runs": [line for _, line in runs]})
 
 
 # --- the report -----------------------------------------------------------------------------------------

@@ -86,5 +86,8 @@ def test_bridge_and_control_on_two_hosts_survive_a_cut_link(two_hosts, ros_env, 
     assert stamp[rearm] >= restored  # latched at 0 V for as long as the link was down
     assert all(m.voltage_applied == 0.0 for m in st[trip:rearm])
     assert any(m.armed and m.voltage_applied != 0.0 for m in st[rearm:]), "no control after the restore"
-    print(f"0 V at command age {st[trip].command_age * 1e3:.1f} ms after the cut; re-armed "
-          f"{(stamp[rearm] - restored) * 1e-9:.2f} s after the restore")
+    held = st[trip:rearm]
+    print(f"0 V at command age {st[trip].command_age * 1e3:.1f} ms after the cut; then {len(held)} statuses "
+          f"at 0 V, {sum(not m.armed for m in held)} of them disarmed, max |V| "
+          f"{max(abs(m.voltage_applied) for m in held):g}; re-armed {(stamp[rearm] - restored) * 1e-9:.2f} s "
+          "after the restore")
