@@ -460,15 +460,17 @@ def _hostile(env: dict[str, str], topic: str, msgs: list, seconds: float, rate: 
     from flexlink.ros.qos import CONTROL_QOS
 
     with foreign_node(env, "hostile") as node:
-        return _paced(node.create_publisher(type(msgs[0]), topic, CONTROL_QOS), msgs, seconds, rate)
+        pub = node.create_publisher(type(msgs[0]), topic, CONTROL_QOS)
+        return _paced(lambda k: pub.publish(msgs[k % len(msgs)]), seconds, rate)
 
 
-def _paced(pub, msgs: list, seconds: float, rate: float) -> int:
+def _paced(send: Callable[[int], None], seconds: float, rate: float) -> int:
+    """Call ``send(k)`` at ``rate`` Hz for ``seconds`` s; the number of calls."""
     sent, period = 0, 1.0 / rate
     end = time.monotonic() + seconds
     next_t = time.monotonic()
     while time.monotonic() < end:
-        pub.publish(msgs[sent % len(msgs)])
+        send(sent)
         sent += 1
         next_t += period
         delay = next_t - time.monotonic()
@@ -666,19 +668,15 @@ def _stamped_flood(env: dict[str, str], seconds: float, rate: float) -> int:
                                      effort=[0.0] * 3),
                   lambda: Reference(position=0.5, velocity=0.0, acceleration=0.0),
                   lambda: EsoEstimate(x1_hat=0.5, x2_hat=0.0, f_hat=0.0, omega0=250.0, b0=46.9))
-        sent, period = 0, 1.0 / rate
-        end = time.monotonic() + seconds
-        next_t = time.monotonic()
-        while time.monotonic() < end:
-            offset = STAMP_OFFSETS_NS[sent % len(STAMP_OFFSETS_NS)]
+
+        def send(k: int) -> None:
+            offset = STAMP_OFFSETS_NS[k % len(STAMP_OFFSETS_NS)]
             for pub, make in zip(pubs, makers, strict=True):
                 pub.publish(stamp(make(), time.time_ns() + offset))
-            sent += 3
-            next_t += period
-            if (delay := next_t - time.monotonic()) > 0:
-                time.sleep(delay)  # pacing the publisher
+
+        rounds = _paced(send, seconds, rate)
         pubs[0].publish(stamp(makers[0](), time.time_ns() + 3600 * 10**9))
-        return sent + 1
+        return len(pubs) * rounds + 1
 
 
 @case(
