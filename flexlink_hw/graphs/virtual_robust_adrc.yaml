@@ -1,20 +1,22 @@
-# The FLEXGAGE/SRV02 rig emulated by the hardware bridge's virtual board, under robust ADRC, at 1 kHz:
-# the bridge alone, ESO + controller + trajectory in one container, in real time (the hardware has no
-# lockstep).
+# The FLEXGAGE/SRV02 rig emulated by the hardware bridge's virtual board, under robust ADRC, at 1 kHz: the
+# bridge, ESO, controller and trajectory in one container, in real time (the hardware has no lockstep).
 #   flexlink launch virtual_robust_adrc [--duration S] [--record DIR] [--metrics] [--layout processes]
 # For the real rig copy this file, set board: quanser (and card_type/card_id), drop auto_arm, lower
 # voltage_limit for a first run and arm by hand: flexlink bridge arm (flexlink_hw/README.md).
-# Layout (measured, README "Benchmarks"): the bridge keeps its own process, so its loop thread (board,
-# observer, safety, the 0 V decisions) never waits behind a control callback or a Python thread switch; the
-# three control nodes answer every sample together and share one process and one executor (no process
-# switch between them). One process per node saturated the two cores (commands 100-200 ms apart).
+# Layout: the four nodes in one container (one process, one executor), as ros2_control's controller
+# manager runs hardware components and controllers together: a sample goes bridge -> eso, trajectory ->
+# controller -> bridge as Python calls (flexlink.ros.intra). The bridge keeps its loop thread (board,
+# observer, safety, the 0 V decisions); its stop puts 0 V before anything else ends. The virtual board runs
+# in a process of its own, as a card is hardware outside the bridge's process: the container SIGKILLed, the
+# board's watchdog puts 0 V (board_watchdog). --layout processes runs a process per node over DDS; --only
+# splits the graph over two hosts (README "Two hosts").
 plant: hardware_bridge
 modes: [realtime]
 nodes:
-  - {name: hardware_bridge, package: flexlink_hw, executable: hardware_bridge}
-  - {name: eso, package: flexlink_control, executable: eso, container: control}
-  - {name: controller, package: flexlink_control, executable: controller, container: control}
-  - {name: trajectory, package: flexlink_control, executable: trajectory, container: control}
+  - {name: hardware_bridge, package: flexlink_hw, executable: hardware_bridge, container: rig}
+  - {name: eso, package: flexlink_control, executable: eso, container: rig}
+  - {name: controller, package: flexlink_control, executable: controller, container: rig}
+  - {name: trajectory, package: flexlink_control, executable: trajectory, container: rig}
 parameters:
   hardware_bridge:
     ros__parameters:
@@ -24,6 +26,9 @@ parameters:
       thread_priority: 50  # the loop thread only (SCHED_FIFO where permitted; a warning otherwise)
       lock_memory: true  # no page faults in the loop (the lowest worst-case latency measured in the sim)
       # command_timeout: the documented 10 ms default; control at the board's 1 kHz (publish_every 1)
+      # the card's own watchdog, past the command timeout (a late command disarms, it does not fault):
+      # the last guard when the bridge's process dies or hangs (0 V 12 ms after its last write)
+      board_watchdog: 0.012
   eso:
     ros__parameters:
       # the bridge's joint_states come from the modal observer; 100 rad/s keeps the encoder's

@@ -386,56 +386,118 @@ def bench_topic_hz(seconds: float = 40.0, window_s: float = 20.0) -> None:
          deadline_hit_rate=1.0 - summary["deadline_misses"] / summary["steps"])
 
 
-def bench_virtual_rig() -> None:
-    """The virtual rig at 1 kHz, 60 s recorded: command rate and age at the bridge, timeouts after the first
-    arm; then the control container SIGKILLed mid-run: 0 V within command_timeout + 1 period of the last
-    command (the bridge's command_age at its first unarmed status), held to the end."""
+# what an operator types alongside a run, one after another for the whole run (each a process of its own)
+OPERATOR = (("topic", "echo", "/hardware_bridge/status", "--once"), ("topic", "hz", "/joint_states",
+            "--duration", "3"), ("param", "get", "/controller", "Ks"), ("param", "set", "/controller", "Ks",
+            "1.0"), ("node", "list"))
+
+
+@contextmanager
+def operator_alongside() -> Iterator[list[int]]:
+    """The OPERATOR commands, in turn, until the block ends; yields the list of their exit codes."""
+    import threading
+
+    codes: list[int] = []
+    done = threading.Event()
+    flexlink = str(Path(sys.executable).with_name("flexlink"))
+
+    def type_them() -> None:
+        while not done.is_set():
+            for argv in OPERATOR:
+                if done.is_set():
+                    break
+                codes.append(subprocess.run([flexlink, *argv], capture_output=True, timeout=120).returncode)
+
+    thread = threading.Thread(target=type_them, daemon=True)
+    thread.start()
+    try:
+        yield codes
+    finally:
+        done.set()
+        thread.join(timeout=150)
+
+
+def _two_process_rig(tmp: Path) -> Path:
+    """The virtual rig as it ran before it was one container: the bridge alone with the board in its loop
+    thread, the three control nodes in a container; every parameter else the shipped graph's."""
+    import yaml
+
+    from flexlink.ros.launcher import resolve_graph
+
+    graph = yaml.safe_load(resolve_graph("virtual_robust_adrc").read_text())
+    for node in graph["nodes"]:
+        node.pop("container")
+        if node["name"] != "hardware_bridge":
+            node["container"] = "control"
+    graph["parameters"]["hardware_bridge"]["ros__parameters"]["virtual_process"] = False
+    path = tmp / "virtual_two_processes.yaml"
+    path.write_text(yaml.safe_dump(graph))
+    return path
+
+
+def _rig_run(graph: str, bag: Path, seconds: float) -> dict:
+    """A recorded virtual-rig run with the operator's commands alongside: commands per second at the
+    bridge, command age while armed, command timeouts after the first arm, CPU of every process."""
+    import numpy as np
+
+    with operator_alongside() as codes:
+        run = Run(graph, "--duration", str(seconds), "--record", str(bag))
+        code = run.wait("armed")
+    bridge = run.summary("hardware_bridge")
+    st = bridge_statuses(bag)
+    first = next(i for i, m in enumerate(st) if m.armed)
+    after = st[first:]
+    ages = np.array([m.command_age for m in after if m.armed]) * 1e3
+    return dict(
+        completed=code == 0, commands_per_s=bridge["commands"] / seconds,
+        timeouts=sum(1 for a, b in zip(after, after[1:], strict=False) if a.armed and b.watchdog_expired),
+        faults=bridge["faults"], age_ms_p99=float(np.percentile(ages, 99)), age_ms_max=float(ages.max()),
+        samples_missed=bridge["samples_missed"],
+        cpu_ms_per_s={k: round(v) for k, v in run.cpu_ms_per_s.items()},
+        graph_cpu_ms_per_s=round(sum(run.cpu_ms_per_s.values())), operator_commands=len(codes),
+        operator_failures=sum(1 for c in codes if c != 0))
+
+
+def bench_virtual_rig(seconds: float = 60.0, pairs: int = 2) -> None:
+    """The virtual rig at 1 kHz, recorded, with an operator's commands alongside: the shipped layout (one
+    container, the board in a process of its own) alternated with the two-process layout it replaced; then
+    the container SIGKILLed mid-move: 0 V from the board's watchdog, in board time after the last write."""
+    import re
     import signal
     import tempfile
 
-    import numpy as np
-
     with tempfile.TemporaryDirectory() as tmp:
-        bag = Path(tmp) / "virtual"
-        run = Run("virtual_robust_adrc", "--duration", "60", "--record", str(bag))
-        code = run.wait("armed")
-        bridge = run.summary("hardware_bridge")
-        st = bridge_statuses(bag)
-        first = next(i for i, m in enumerate(st) if m.armed)
-        after = st[first:]
-        timeouts = sum(1 for a, b in zip(after, after[1:], strict=False) if a.armed and b.watchdog_expired)
-        ages = np.array([m.command_age for m in after if m.armed]) * 1e3
-        armed_s = len(ages) * 1e-3
-        emit("virtual_rig_commands_per_s", bridge["commands"] / 60.0, "1/s", goal=">= 990",
-             completed=code == 0, timeouts_after_first_arm=timeouts, timeouts_goal="0",
-             command_age_ms_p99=float(np.percentile(ages, 99)), command_age_goal="p99 <= 2 ms",
-             command_age_ms_max=float(ages.max()), armed_seconds=armed_s,
-             command_gap_ms_p99=bridge["command_gap_ms_p99"], samples_missed=bridge["samples_missed"],
-             cpu_ms_per_s=run.cpu_ms_per_s)
+        before = str(_two_process_rig(Path(tmp)))
+        shipped, baseline, calibrations = [], [], []
+        for k in range(pairs):
+            calibrations.append(calibration_s())
+            shipped.append(_rig_run("virtual_robust_adrc", Path(tmp) / f"one{k}", seconds))
+            baseline.append(_rig_run(before, Path(tmp) / f"two{k}", seconds))
+        best = sorted(shipped, key=lambda r: r["age_ms_p99"])[len(shipped) // 2]
+        emit("virtual_rig_commands_per_s", best["commands_per_s"], "1/s",
+             goal=">= 999, p99 command age <= 0.5 ms, 0 timeouts after arming, operator commands alongside",
+             **best, runs=shipped, baseline_runs=baseline, calibration_s=calibrations,
+             ratio_age_p99=statistics.median(a["age_ms_p99"] / b["age_ms_p99"]
+                                             for a, b in zip(shipped, baseline, strict=True)))
         from flexlink.analysis import analyze, load_run
 
-        q_r = analyze(load_run(bag)).metrics["q_r"]
+        q_r = analyze(load_run(Path(tmp) / "one0")).metrics["q_r"]
         emit("virtual_rig_tracking_rmse", q_r["RMSE"], "rad",
              goal="<= 0.002 (0.38 mrad measured on a machine that held 1 kHz)", SSE=q_r["SSE"],
              MAE=q_r["MAE"])
 
-        bag = Path(tmp) / "killed"
-        kill = Run("virtual_robust_adrc", "--record", str(bag))
+        kill = Run("virtual_robust_adrc", "--record", str(Path(tmp) / "killed"))
         assert kill.popen.stdout is not None
         for line in kill.popen.stdout:
             kill.lines.append(line)
             if "armed" in line:
                 break
         time.sleep(5.0)  # into the move (t0 = 3 s after the first sample)
-        control = kill.children()["eso+controller+trajectory"]
-        os.kill(control, signal.SIGKILL)
+        os.kill(kill.children()["hardware_bridge+eso+controller+trajectory"], signal.SIGKILL)
         kill.wait("never")
-        st = bridge_statuses(bag)
-        last_armed = max(i for i, m in enumerate(st) if m.armed)
-        zero = st[last_armed + 1]
-        held = all(m.voltage_applied == 0.0 and not m.armed for m in st[last_armed + 1:])
-        emit("virtual_rig_zero_volts_after_kill_ms", zero.command_age * 1e3, "ms", goal="<= 15",
-             held_to_the_end=held, watchdog_expired=zero.watchdog_expired)
+        found = re.search(r"the board watchdog put 0 V ([\d.]+) ms after the last write", "".join(kill.lines))
+        emit("virtual_rig_zero_volts_after_kill_ms", float(found.group(1)) if found else None, "ms",
+             goal="<= 12 (board time from the last write)", what="the container SIGKILLed mid-move")
 
 
 def bench_long_runs() -> None:

@@ -139,7 +139,10 @@ def test_containers_group_nodes_into_processes_and_layout_processes_splits_them(
     assert list(split.groups()) == ["plant", "eso", "controller", "trajectory"]
     virtual = Launch(load_graph("virtual_robust_adrc"), "realtime", 1.0)
     assert {name: [n.name for n in specs] for name, specs in virtual.groups().items()} == {
-        "hardware_bridge": ["hardware_bridge"], "control": ["eso", "controller", "trajectory"]}
+        "rig": ["hardware_bridge", "eso", "controller", "trajectory"]}
+    two_hosts = Launch(load_graph("virtual_robust_adrc"), "realtime", 1.0, only=["hardware_bridge"])
+    assert {name: [n.name for n in specs] for name, specs in two_hosts.groups().items()} == {
+        "rig": ["hardware_bridge"]}
     with pytest.raises(ParameterError, match="layout: 'nodes' is not one of graph, processes"):
         Launch(graph, "lockstep", 1.0, layout="nodes")
 

@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 import signal
 
 import rclpy
@@ -80,9 +81,12 @@ def _ns(stamp) -> int:
     return stamp.sec * 1_000_000_000 + stamp.nanosec
 
 
-def test_killing_the_controller_mid_move_shows_zero_volts_in_the_recorded_status(ros_env, tmp_path):
-    bag = tmp_path / "killed"
-    proc = Proc([flexlink_path(), "launch", "virtual_robust_adrc", "--record", str(bag)], {**ros_env})
+def _kill_mid_move(ros_env, bag, *launch: str) -> Proc:
+    """Launch the virtual rig recorded, wait until it is armed and the reference moves, SIGKILL the
+    controller's process (the container, or the node alone with ``--layout processes``); the launcher has
+    ended when this returns."""
+    proc = Proc([flexlink_path(), "launch", "virtual_robust_adrc", "--record", str(bag), *launch],
+                {**ros_env})
     context, probe, executor = _on_domain(ros_env)
     moving: list[float] = []
     probe.create_subscription(Reference, "reference", lambda m: moving.append(m.velocity), CONTROL_QOS)
@@ -90,24 +94,54 @@ def test_killing_the_controller_mid_move_shows_zero_volts_in_the_recorded_status
         proc.wait_for_line("armed", timeout=120)
         while not (moving and moving[-1] > 0.05):  # mid-move: the reference is going at > 0.05 rad/s
             executor.spin_once(timeout_sec=1.0)
-        # the controller's process: the control container (eso, controller, trajectory)
         (controller,) = [
             pid for pid in processes_on_domain(ros_env["ROS_DOMAIN_ID"])
             if b"flexlink_control/controller:controller" in _cmdline(pid)
+            or b"__node:=controller" in _cmdline(pid)
         ]
         os.kill(controller, signal.SIGKILL)
-        assert proc.finish(timeout=120) == 1  # the launcher reports the dead node and stops the graph
+        assert proc.finish(timeout=120) == 1  # the launcher reports the dead process and stops the graph
     finally:
         executor.shutdown()
         probe.destroy_node()
         context.try_shutdown()
         proc.stop(timeout=60)  # SIGINT: the launcher stops its nodes (a no-op once it has ended)
+    # the virtual board's process too: the launcher read the container's output to its end, which the
+    # board process holds until it exits
     assert processes_on_domain(ros_env["ROS_DOMAIN_ID"]) == []
-    assert "container 'control' (eso, controller, trajectory) died with exit code -9" in "".join(proc.lines)
-    statuses = [m for _, m in _records(bag, "/hardware_bridge/status", BridgeStatus)]
+    return proc
+
+
+def _invariant(statuses: list) -> None:
     assert any(m.voltage_applied != 0.0 for m in statuses), "the bridge drove the motor during the move"
-    # the invariant: never a voltage unless armed on a fresh command
+    # never a voltage unless armed on a fresh command
     assert all(m.armed and m.command_age <= TIMEOUT for m in statuses if m.voltage_applied != 0.0)
+
+
+BOARD_ZERO = re.compile(r"virtual board: the link closed; the board watchdog put 0 V ([\d.]+) ms after the "
+                        r"last write")
+
+
+def test_the_rig_container_sigkilled_leaves_the_board_watchdog_to_put_zero_volts(ros_env, tmp_path):
+    """The shipped layout: bridge and control in one container, killed together. Nothing in it can put
+    0 V: the board (a process of its own, as a card) does, when its watchdog expires."""
+    bag = tmp_path / "killed"
+    proc = _kill_mid_move(ros_env, bag)
+    out = "".join(proc.lines)
+    assert "container 'rig' (hardware_bridge, eso, controller, trajectory) died with exit code -9" in out, out
+    # once in the output, and again in the launcher's last lines of the container; board time: exact
+    found = set(BOARD_ZERO.findall(out))
+    assert found == {f"{BRIDGE['board_watchdog'] * 1e3:.1f}"} == {"12.0"}, out
+    _invariant([m for _, m in _records(bag, "/hardware_bridge/status", BridgeStatus)])
+
+
+def test_killing_the_controller_mid_move_shows_zero_volts_in_the_recorded_status(ros_env, tmp_path):
+    """A node per process (DDS between them): the bridge lives on and its command timeout puts 0 V."""
+    bag = tmp_path / "killed"
+    proc = _kill_mid_move(ros_env, bag, "--layout", "processes")
+    assert "node 'controller' died with exit code -9" in "".join(proc.lines)
+    statuses = [m for _, m in _records(bag, "/hardware_bridge/status", BridgeStatus)]
+    _invariant(statuses)
     last_armed = max(i for i, m in enumerate(statuses) if m.armed)
     after = statuses[last_armed + 1 :]
     assert after and all(m.voltage_applied == 0.0 and not m.armed for m in after), "0 V to the last status"

@@ -18,6 +18,7 @@ from flexlink.control.eso import ESO
 from flexlink.control.laws import make_law
 from flexlink.errors import ParameterError
 from flexlink.hw.board import BoardError, BoardSample
+from flexlink.hw.board_process import RemoteBoard
 from flexlink.hw.bridge import CORE_PARAMS, Bridge, make_bridge
 from flexlink.hw.observer import ModalObserver
 from flexlink.hw.rig import C1_SRV02, C2_SRV02, FLEXGAGE, Conversions
@@ -68,8 +69,12 @@ class FakeBoard:
 
 def test_make_bridge_from_the_default_parameters_builds_a_virtual_bridge():
     bridge = make_bridge(validate(CORE_PARAMS, {}))
-    assert isinstance(bridge.board, VirtualBoard)
-    assert bridge.board.period == 1e-3 and bridge.board.paced and bridge.board.arm == FLEXGAGE
+    # the board in a process of its own (started by the bridge's start), with the rig's physics
+    assert isinstance(bridge.board, RemoteBoard) and bridge.board.period == 1e-3
+    assert bridge.board.config["arm"] == FLEXGAGE
+    inline = make_bridge(validate(CORE_PARAMS, {"virtual_process": False})).board
+    assert isinstance(inline, VirtualBoard)
+    assert inline.period == 1e-3 and inline.paced and inline.arm == FLEXGAGE
     assert bridge.conv == Conversions()
     assert bridge.supervisor.limits == Limits() and not bridge.supervisor.armed
     assert bridge.observer.n == 1 + FLEXGAGE.modes

@@ -73,6 +73,12 @@ VIRTUAL_PARAMS: tuple[ParamSpec, ...] = (
     ),
     ParamSpec("virtual_motor_sign", 1, "virtual rig: motor wiring, +1 or -1", low=-1, high=1),
     ParamSpec("seed", 0, "virtual rig: seed of the gauge noise", low=0),
+    ParamSpec(
+        "virtual_process",
+        True,
+        "virtual rig: the board in a process of its own, as a card is outside the bridge's process (a "
+        "killed bridge leaves the board watchdog to put 0 V); false: in the bridge's loop thread",
+    ),
 )
 #: the arm of the observer model (and of the virtual rig), defaults for the FLEXGAGE on an SRV02
 RIG_ARM_PARAMS: tuple[ParamSpec, ...] = tuple(
@@ -115,28 +121,32 @@ def make_board(p: dict) -> Board:
             p["motor_channel"],
             p["board_watchdog"],
         )
-    from flexlink.hw.virtual import VirtualBoard
-
     for name in ("virtual_encoder_sign", "virtual_motor_sign"):
         if p[name] not in (1, -1):
             raise ParameterError(f"{name}: must be +1 or -1, got {p[name]!r}")
-    return VirtualBoard(
-        arm_parameters(p),
-        p["h"],
-        True,
-        p["counts_per_rev"],
-        p["virtual_encoder_sign"],
-        p["virtual_motor_sign"],
-        p["gauge_m_per_volt"],
-        p["virtual_gauge_offset"],
-        p["virtual_gauge_noise"],
-        p["C1"],
-        p["C2"],
-        p["Beq"],
-        p["amp_gain"],
-        p["board_watchdog"],
-        p["seed"],
+    config = dict(
+        arm=arm_parameters(p),
+        period=p["h"],
+        counts_per_rev=p["counts_per_rev"],
+        encoder_sign=p["virtual_encoder_sign"],
+        motor_sign=p["virtual_motor_sign"],
+        gauge_m_per_volt=p["gauge_m_per_volt"],
+        gauge_offset=p["virtual_gauge_offset"],
+        gauge_noise=p["virtual_gauge_noise"],
+        C1=p["C1"],
+        C2=p["C2"],
+        Beq=p["Beq"],
+        amp_gain=p["amp_gain"],
+        watchdog=p["board_watchdog"],
+        seed=p["seed"],
     )
+    if p["virtual_process"]:
+        from flexlink.hw.board_process import RemoteBoard
+
+        return RemoteBoard(config)
+    from flexlink.hw.virtual import VirtualBoard
+
+    return VirtualBoard(**config)
 
 
 def arm_parameters(p: dict) -> ArmParameters:

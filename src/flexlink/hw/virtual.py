@@ -134,6 +134,11 @@ class VirtualBoard:
         return self._running().x.copy()
 
     @property
+    def index(self) -> int:
+        """Sample periods run since ``start()`` (the board clock's count)."""
+        return self._k
+
+    @property
     def volts(self) -> float:
         """The voltage the DAC outputs now."""
         return self._volts
