@@ -19,6 +19,16 @@ def cpu_ticks(pid: int) -> int:
     return int(fields[11]) + int(fields[12])
 
 
+def _boards(pid: int) -> dict[str, int]:
+    """The virtual board processes (flexlink.hw.board_process) that process ``pid`` started."""
+    out = {}
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        for child in (task / "children").read_text().split():
+            if b"flexlink.hw.board_process" in Path(f"/proc/{child}/cmdline").read_bytes():
+                out["virtual board"] = int(child)
+    return out
+
+
 class Run:
     """``flexlink launch`` in a subprocess: its output, the per-process CPU of the graph while it runs."""
 
@@ -42,6 +52,7 @@ class Run:
                 comps = [a.decode().rsplit(":", 1)[1] for a in argv if b"/" in a and b":" in a
                          and not a.startswith(b"/")]
                 out["+".join(comps) if comps else (names[0] if names else pid)] = int(pid)
+                out.update(_boards(int(pid)))
         return out
 
     def wait(self, mark_after: str, timeout: float = 900) -> int:

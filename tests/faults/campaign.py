@@ -17,6 +17,7 @@ import argparse
 import json
 import math
 import os
+import re
 import shutil
 import signal
 import struct
@@ -322,12 +323,10 @@ for _mode in ("realtime", "lockstep"):
 
 
 def _rig_case(signame: str, seconds: float) -> Outcome:
-    """The virtual rig's control container SIGKILLed or SIGSTOPped: the bridge's watchdog."""
-    with recorded("virtual_robust_adrc", "--duration", "12" if signame == "SIGSTOP" else "60") as (
-        env,
-        g,
-        bag,
-    ):
+    """The virtual rig, a process per node, the controller SIGKILLed or SIGSTOPped: the bridge's command
+    timeout (in the shipped container the bridge would share the controller's fate: _rig_container_kill)."""
+    with recorded("virtual_robust_adrc", "--layout", "processes",
+                  "--duration", "12" if signame == "SIGSTOP" else "60") as (env, g, bag):
         g.until("armed")
         time.sleep(4.0)  # into the move (t0 = 3 s)
         pid = g.pid("controller")
@@ -366,16 +365,40 @@ def _rig_case(signame: str, seconds: float) -> Outcome:
 
 case(
     "processes",
-    "virtual rig: control container SIGKILLed mid-move",
+    "virtual rig, a process per node: the controller SIGKILLed mid-move",
     "0 V within command_timeout (10 ms) + 2 samples, latched; graph stops (exit 1)",
 )(lambda: _rig_case("SIGKILL", 0.0))
 for _t in (0.05, 0.5, 5.0):
     case(
         "processes",
-        f"virtual rig: control container SIGSTOPped {_t * 1e3:g} ms",
+        f"virtual rig, a process per node: the controller SIGSTOPped {_t * 1e3:g} ms",
         "0 V within command_timeout + 2 samples, latched until re-armed (auto_arm, virtual board only); "
         "run completes",
     )(lambda t=_t: _rig_case("SIGSTOP", t))
+
+
+@case(
+    "processes",
+    "virtual rig: the rig container (bridge and control) SIGKILLed mid-move",
+    "the board watchdog puts 0 V 12 ms (board time) after the last write; the board process ends; graph "
+    "stops (exit 1)",
+)
+def _rig_container_kill() -> Outcome:
+    with recorded("virtual_robust_adrc", "--duration", "60") as (env, g, bag):
+        g.until("armed")
+        time.sleep(4.0)  # into the move (t0 = 3 s)
+        os.kill(g.pid("hardware_bridge"), signal.SIGKILL)
+        code = g.finish()
+        left, _ = wait_gone(env["ROS_DOMAIN_ID"], RUN_TIMEOUT)
+        found = re.search(r"the board watchdog put 0 V ([\d.]+) ms after the last write",
+                          "".join(g.run.lines))
+        volts = [m.voltage_applied for m in bridge_statuses(bag)]
+        ok = found is not None and float(found.group(1)) <= 12.0 and code == 1 and not left
+        ok = ok and finite_bounded(volts, 6.0)
+        zero = f"0 V {found.group(1)} ms after the last write" if found else "no watchdog line from the board"
+        return Outcome(f"exit {code}; board: {zero}; {len(left)} processes left; recorded voltages finite "
+                       f"and within 6 V", ok,
+                       {"board_zero_volts_ms": float(found.group(1)) if found else None})
 
 
 def _launcher_kill(graph: str, marker: str) -> Outcome:
