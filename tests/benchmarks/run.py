@@ -472,7 +472,10 @@ def state_to_command_ms(bag: Path) -> list[float]:
 
 def _rig_run(graph: str, bag: Path, seconds: float) -> dict:
     """A recorded virtual-rig run with the operator's commands alongside: commands per second at the
-    bridge, command age while armed, command timeouts after the first arm, CPU of every process."""
+    bridge, command age while armed, command timeouts after the first arm, CPU of every process (the
+    virtual board's over its whole life, from its last line)."""
+    import re
+
     import numpy as np
 
     with operator_alongside() as codes:
@@ -484,15 +487,18 @@ def _rig_run(graph: str, bag: Path, seconds: float) -> dict:
     after = st[first:]
     ages = np.array([m.command_age for m in after if m.armed]) * 1e3
     latency = np.array(state_to_command_ms(bag))
+    cpu = {k: round(v) for k, v in run.cpu_ms_per_s.items()}
+    board = re.search(r"virtual board: .*; ([\d.]+) s of CPU in ([\d.]+) s", "".join(run.lines))
+    if board:
+        cpu["virtual board"] = round(1e3 * float(board.group(1)) / float(board.group(2)))
     return dict(
         latency_ms_p50=float(np.percentile(latency, 50)), latency_ms_p99=float(np.percentile(latency, 99)),
         latency_ms_max=float(latency.max()),
         completed=code == 0, commands_per_s=bridge["commands"] / seconds,
         timeouts=sum(1 for a, b in zip(after, after[1:], strict=False) if a.armed and b.watchdog_expired),
         faults=bridge["faults"], age_ms_p99=float(np.percentile(ages, 99)), age_ms_max=float(ages.max()),
-        samples_missed=bridge["samples_missed"],
-        cpu_ms_per_s={k: round(v) for k, v in run.cpu_ms_per_s.items()},
-        graph_cpu_ms_per_s=round(sum(run.cpu_ms_per_s.values())), operator_commands=len(codes),
+        samples_missed=bridge["samples_missed"], cpu_ms_per_s=cpu, graph_cpu_ms_per_s=sum(cpu.values()),
+        operator_commands=len(codes),
         operator_failures=sum(1 for c in codes if c != 0))
 
 

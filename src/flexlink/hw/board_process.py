@@ -16,7 +16,8 @@ skipped ones kept): the card's contract.
 The link closed: the board goes on with its output held until the watchdog expires (or at once if the
 output is 0 V), prints one line saying how long after the last write 0 V came (board time) and exits 0.
 It ignores SIGINT (a terminal's Ctrl-C reaches its process group; a card never sees it: the bridge's
-stop writes 0 V and closes the link) and ends on SIGTERM or SIGHUP at 0 V.
+stop writes 0 V and closes the link) and ends on SIGTERM or SIGHUP at 0 V. Its last line also says the CPU
+time it took (what the emulation costs the machine; a card costs the host nothing).
 """
 
 from __future__ import annotations
@@ -241,6 +242,7 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, _stop)
     signal.signal(signal.SIGHUP, _stop)
+    start = time.monotonic()
     sock = socket.socket(fileno=int(argv[0]))
     code = 0
     try:
@@ -249,7 +251,9 @@ def main(argv: list[str] | None = None) -> int:
         line = f"virtual board: {why} while starting"
     except FlexlinkError as err:  # a configuration the board refuses
         line, code = f"virtual board: {err}", 2
-    print(line, file=sys.stderr, flush=True)
+    # what the emulation cost (a card costs the host nothing): CPU and wall time of this process
+    print(f"{line}; {time.process_time():.2f} s of CPU in {time.monotonic() - start:.2f} s", file=sys.stderr,
+          flush=True)
     return code
 
 
