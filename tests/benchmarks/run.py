@@ -601,6 +601,7 @@ def bench_soak(seconds: float = SOAK_S) -> None:
 
     from flexlink.bag import read_mcap
 
+    calibrations = [calibration_s()]
     with tempfile.TemporaryDirectory() as tmp:
         bag = Path(tmp) / "soak"
         run = Run("sim_robust_adrc", "--mode", "realtime", "--duration", f"{seconds:g}", "--record", str(bag))
@@ -622,6 +623,7 @@ def bench_soak(seconds: float = SOAK_S) -> None:
         sampler.start()
         code = run.wait("loop closed: time starts", timeout=seconds + 600)
         stop.set()
+        calibrations.append(calibration_s())
         summary = run.summary("plant")
         states, answered = {}, {}
         for topic, _, log_ns, data in read_mcap(next(bag.glob("*.mcap"))):
@@ -636,9 +638,10 @@ def bench_soak(seconds: float = SOAK_S) -> None:
               for name, v in rss.items() if v}
     emit("soak_memory_growth_mb", max(growth.values()) if growth else None, "MB", goal="<= 5 per process",
          per_process=json.dumps(growth), seconds=seconds, completed=code == 0)
-    emit("soak_answered_within_1ms", min(windows) if windows else None, "fraction", goal="steady",
+    emit("soak_answered_within_1ms", min(windows) if windows else None, "fraction",
+         goal="each 5-minute window within 0.002 of the first",
          per_5_min=json.dumps([round(w, 4) for w in windows]),
-         deadline_hit_rate=1.0 - summary["deadline_misses"] / summary["steps"])
+         deadline_hit_rate=1.0 - summary["deadline_misses"] / summary["steps"], calibration_s=calibrations)
     emit("soak_lost_joint_states", summary["samples"] - len(states), "messages", goal="0",
          published=summary["samples"], recorded=len(states))
 

@@ -731,6 +731,61 @@ def _hostile_stamps() -> Outcome:
         )
 
 
+def _second_source(env: dict[str, str], topic: str, seconds: float, rate: float) -> int:
+    """A second plant (joint_states of an arm at rest 0.3 rad off) or a second trajectory (references to
+    another target), stamped on the loop's time line (the wall clock, as realtime samples are): what a
+    second graph started on the same domain sends. Neither stamp nor content tells it from the graph's own
+    (rclpy 7.1 gives no publisher identity), so it disturbs the loop while it lasts; judged is the
+    recovery."""
+    from sensor_msgs.msg import JointState
+
+    from flexlink.ros.convert import joint_names
+    from flexlink.ros.qos import CONTROL_QOS
+    from flexlink_msgs.msg import Reference
+
+    names = joint_names(2)
+    kind, make = {
+        "joint_states": (JointState, lambda: JointState(name=list(names), position=[0.3, 0.0, 0.0],
+                                                        velocity=[0.0] * 3, effort=[0.0] * 3)),
+        "reference": (Reference, lambda: Reference(position=-0.3, velocity=0.0, acceleration=0.0)),
+    }[topic]
+    with foreign_node(env, "second_source") as node:
+        pub = node.create_publisher(kind, topic, CONTROL_QOS)
+
+        def send(_: int) -> None:
+            msg = make()
+            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(time.time_ns(), 10**9)
+            pub.publish(msg)
+
+        return _paced(send, seconds, rate)
+
+
+for _topic, _who in (("joint_states", "a second plant"), ("reference", "a second trajectory")):
+    @case(
+        "messages",
+        f"sim realtime: {_who} publishing {_topic} on the loop's time line for 2 s at 1 kHz",
+        f"the loop recovers once it stops: q_r RMSE over the final 5 s <= {TRACKING_GOAL * 1e3:g} mrad and "
+        f"within 2x of a quiet run; every command finite; exit 0",
+    )
+    def _second(topic: str = _topic) -> Outcome:
+        quiet = quiet_rmse()
+        with recorded(*STAMPS_RUN) as (env, g, bag):
+            g.until("time starts")
+            time.sleep(1.0)
+            sent = _second_source(env, topic, STAMPS_FLOOD_S, rate=1000.0)
+            code = g.finish()
+            rmse = final_rmse(bag) if code == 0 else math.nan
+            commands = torques(bag)
+            finite = finite_bounded(commands, 10.0)
+            ok = code == 0 and finite and rmse <= TRACKING_GOAL and rmse <= 2.0 * quiet
+            return Outcome(
+                f"{sent} sent; exit {code}; q_r RMSE over the final 5 s {rmse * 1e3:.3f} mrad (quiet run "
+                f"{quiet * 1e3:.3f}); {len(commands)} commands, all finite and within 10 N m: {finite}",
+                ok,
+                {"sent": sent, "rmse_mrad": rmse * 1e3, "quiet_rmse_mrad": quiet * 1e3},
+            )
+
+
 # --- damaged bags ---------------------------------------------------------------------------------------
 _BAG: dict[str, Path] = {}
 BAG_VARIANTS = 20  # damaged copies per kind (the quick run in make test uses fewer)
