@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import ctypes
 import ctypes.util
+import faulthandler
 import os
 import signal
 import sys
@@ -53,10 +54,13 @@ def stop_requested() -> bool:
 
 def install_signal_handlers() -> None:
     """SIGINT and SIGTERM raise KeyboardInterrupt, whatever the process inherited; SIGHUP too, noting that
-    the parent is gone (main thread only)."""
+    the parent is gone (main thread only). SIGUSR1 prints every thread's Python stack to stderr and the
+    process goes on (faulthandler: it works while the main thread is blocked in C), to see where a hung
+    node waits."""
     signal.signal(signal.SIGINT, _interrupt)
     signal.signal(signal.SIGTERM, _interrupt)
     signal.signal(signal.SIGHUP, _hangup)
+    faulthandler.register(signal.SIGUSR1, all_threads=True)
 
 
 def child_env(env: dict[str, str] | None = None) -> dict[str, str]:

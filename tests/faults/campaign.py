@@ -121,14 +121,19 @@ def wait_gone(did: str, timeout: float) -> tuple[list[int], float]:
 
 
 def kill_domain(did: str) -> None:
-    """SIGKILL what is left on the domain, and disarm the newest run's deadline."""
+    """SIGKILL what is left on the domain, and disarm the newest run's deadline. What is left is first
+    asked for its threads' stacks (SIGUSR1, flexlink.proc), which a hung run's output then shows."""
     if Graph.last is not None:
         Graph.last.killer.cancel()
-    for pid in on_domain(did):
-        try:
-            os.kill(pid, signal.SIGKILL)
-        except ProcessLookupError:
-            pass
+    left = on_domain(did)
+    for sig in (signal.SIGUSR1, signal.SIGKILL) if left else ():
+        for pid in left:
+            try:
+                os.kill(pid, sig)
+            except ProcessLookupError:
+                pass
+        if sig == signal.SIGUSR1:
+            time.sleep(1.0)  # the dumps written (a process without the handler ends on SIGUSR1)
 
 
 def offline_env() -> dict[str, str]:
