@@ -13,8 +13,9 @@ publish, so the 1 kHz loop does not wait for the executor; it takes ``thread_pri
 and ``lock_memory`` (flexlink.rt; a single warning if the machine refuses one). The executor thread
 delivers commands and service requests, stamped with the same monotonic clock.
 
-Run: the node starts disarmed at 0 V and streams the sensors at once. It starts its run when the graph is
-connected (``min_subscribers`` on joint_states, a torque_command publisher); joint_states is published
+Run: the node starts disarmed at 0 V and streams the sensors as soon as the board samples. It starts its
+run when the board samples and the graph is connected (``min_subscribers`` on joint_states, a
+torque_command publisher); joint_states is published
 from then on (so the trajectory's time origin is the start of the run), the status always. With
 ``auto_arm`` (virtual board only) it then arms as soon as a command is fresh, and again after a command
 timeout once commands are fresh again (never over an operator's disarm, a command conflict or a fault:
@@ -147,7 +148,10 @@ class BridgeNode(Node):
     def _watch(self) -> None:
         publishers = self._command_count = self._command_publishers()
         if self.phase == "graph":
-            if self._state_pub.get_subscription_count() >= self.p["min_subscribers"] and publishers > 0:
+            # and the board sampling: a board process starting up (imports, the physics compiled) took
+            # 0.3-0.8 s, which a run started at connection spent without samples or commands
+            if self._last is not None and publishers > 0 \
+                    and self._state_pub.get_subscription_count() >= self.p["min_subscribers"]:
                 self._started = time.monotonic()
                 self.phase = "running"  # read by the loop thread: _started is set first
                 self.get_logger().info("graph connected: the run starts")
