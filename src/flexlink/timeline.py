@@ -7,8 +7,11 @@ more than ``max_gap`` ahead is a real gap (a stalled plant) only if the line was
 sample taken for more than ``max_gap`` of this node's monotonic clock. One that comes while the line is
 alive is refused at once (a foreign publisher's sample stamped an hour ahead, or a second publisher's line
 of them: before this check, two such samples 5 ms apart confirmed each other while the plant's samples kept
-coming, and the controller took the hour-ahead line as "now"). After a silence the sample is *held*: a bad
-stamp and a real gap look alike until the next sample, which tells them apart. If the next sample follows
+coming, and the controller took the hour-ahead line as "now"). After a silence, a stamp that moved on by no
+more than the silence (plus ``max_gap``) is taken at once: time went on as long as the line heard nothing
+(a realtime plant's stamps are its clock; a plant re-sending its first state every 1.1 s until the loop
+closes is such a line, and holding each re-send locked the loop out for good). Further ahead than that,
+the sample is *held*: a bad stamp and a real gap look alike until the next sample, which tells them apart. If the next sample follows
 the held one (within ``max_gap``), time really moved on and both are used, in order; otherwise the held one
 is refused and the next is judged against the old line. A sample behind the line after a silence is held
 the same way (a restarted plant). A line that refuses everything is therefore silent, and after ``max_gap``
@@ -81,9 +84,18 @@ class TimeLine(Generic[T]):
             self._alive_ns = now
             out.duplicate = True
         elif (silent := now - self._alive_ns) > self.max_gap_ns:
-            # after a silence, ahead (a real gap) or behind (a restarted plant, a line taken over by a bad
-            # one while the plant was starved): held, the next sample tells
-            self._held = (ns, item)
+            if 0 < ns - last <= silent + self.max_gap_ns:
+                # the stamps moved on by about as long as the line was silent: a real gap (a stalled
+                # plant, a realtime plant re-sending its first state until the loop closes: held, each
+                # re-send came 1.1 s after the last and none was ever confirmed), taken at once
+                self.last_ns = ns
+                self._alive_ns = now
+                out.use.append(item)
+            else:
+                # further ahead than the silence (a bad stamp, or a gap nothing can tell from one) or
+                # behind (a restarted plant, a line taken over by a bad one while the plant was starved):
+                # held, the next sample tells
+                self._held = (ns, item)
         elif ns < last:
             out.refused.append(f"time went backwards: stamp {ns * 1e-9:.6f} s after {last * 1e-9:.6f} s")
         else:

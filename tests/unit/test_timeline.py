@@ -65,13 +65,32 @@ def test_after_a_silence_a_stamp_an_hour_ahead_is_held_and_refused_when_the_next
     assert tl.last_ns == 3 * MS
 
 
-def test_a_real_gap_is_bridged_when_the_next_sample_follows_it():
+def test_a_real_gap_as_long_as_the_silence_is_taken_at_once():
     tl = line()
     tl.offer(0, 0, now_ns=0)
-    # a stalled plant's first sample after the stall (the line was silent as long): held
-    assert tl.offer(144 * MS, 144, now_ns=144 * MS).use == []
-    resumed = tl.offer(145 * MS, 145, now_ns=145 * MS)
-    assert resumed.use == [144, 145] and resumed.refused == [] and tl.last_ns == 145 * MS
+    # a stalled plant's first sample after the stall: its stamp moved on as long as the line was silent
+    assert tl.offer(144 * MS, 144, now_ns=144 * MS).use == [144]
+    assert tl.offer(145 * MS, 145, now_ns=145 * MS).use == [145] and tl.last_ns == 145 * MS
+
+
+def test_a_plant_re_sending_its_first_state_until_the_loop_closes_is_never_locked_out():
+    # realtime: state 0 re-sent every 1.1 s with the clock's stamp while the loop's first answer is lost
+    # (holding each re-send, none ever confirmed: the campaign's graph waited for ever)
+    tl = line()
+    for k in range(5):
+        t = k * 1100 * MS
+        assert tl.offer(t, k, now_ns=t + MS).use == [k]
+    assert tl.offer(4401 * MS, 5, now_ns=4401 * MS + MS).use == [5]  # the loop closed: 1 ms steps
+
+
+def test_a_gap_further_ahead_than_the_silence_is_held_and_bridged_when_the_next_follows_it():
+    tl = line()
+    tl.offer(0, 0, now_ns=0)
+    # a bag played at twice its speed across a recorded 0.3 s gap: the stamps jumped further than the
+    # 150 ms the line was silent; held, and taken with the next sample that follows it
+    assert tl.offer(300 * MS, 300, now_ns=150 * MS).use == []
+    resumed = tl.offer(302 * MS, 302, now_ns=151 * MS)
+    assert resumed.use == [300, 302] and resumed.refused == [] and tl.last_ns == 302 * MS
 
 
 def test_a_line_that_refuses_everything_takes_the_new_line_after_a_silence():
