@@ -13,12 +13,12 @@ more than the silence (plus ``max_gap``) is taken at once: time went on as long 
 closes is such a line, and holding each re-send locked the loop out for good). Further ahead than that,
 the sample is *held*: a bad stamp and a real gap look alike until the next sample, which tells them
 apart. If the next sample follows the held one (within ``max_gap``), time really moved on and both are
-used, in order; otherwise the held one is refused and the next is judged against the old line. A sample behind the line after a silence is held
-the same way (a restarted plant). A line that refuses everything is therefore silent, and after ``max_gap``
-the next sample off the line is held and judged: no input is locked out for good. A refused sample
-changes nothing: not the last stamp, not the time origin. So whatever one message holds, it changes the
-loop for at most the sample it came with, while the plant's samples keep coming (docs/nodes.md, "Time
-lines").
+used, in order; otherwise the held one is refused and the next is judged against the old line. A sample
+behind the line after a silence is held the same way (a restarted plant). A line that refuses everything
+is therefore silent, and after ``max_gap`` the next sample off the line is held and judged: no input is
+locked out for good. A refused sample changes nothing: not the last stamp, not the time origin. So
+whatever one message holds, it changes the loop for at most the sample it came with, while the plant's
+samples keep coming (docs/nodes.md, "Time lines").
 """
 
 from __future__ import annotations
