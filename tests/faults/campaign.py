@@ -483,12 +483,23 @@ def foreign_node(env: dict[str, str], name: str) -> Iterator:
         context.try_shutdown()
 
 
+def matched(pub, timeout: float = 30.0) -> None:
+    """Until the foreign publisher ``pub`` has a subscriber matched: messages sent before discovery reach
+    nobody (the stamped floods of 2 s once all did, and their cases judged a run nothing had reached)."""
+    end = time.monotonic() + timeout
+    while pub.get_subscription_count() == 0:
+        if time.monotonic() > end:
+            raise RuntimeError(f"no subscriber of {pub.topic_name} matched in {timeout:g} s")
+        time.sleep(0.01)  # discovery has no callback in rclpy: polled
+
+
 def _hostile(env: dict[str, str], topic: str, msgs: list, seconds: float, rate: float) -> int:
     """Publish ``msgs`` in turn on ``topic`` at ``rate`` Hz for ``seconds`` s from a foreign node."""
     from flexlink.ros.qos import CONTROL_QOS
 
     with foreign_node(env, "hostile") as node:
         pub = node.create_publisher(type(msgs[0]), topic, CONTROL_QOS)
+        matched(pub)
         return _paced(lambda k: pub.publish(msgs[k % len(msgs)]), seconds, rate)
 
 
@@ -692,6 +703,8 @@ def _stamped_flood(env: dict[str, str], seconds: float, rate: float) -> int:
     with foreign_node(env, "hostile_stamps") as node:
         pubs = [node.create_publisher(t, topic, CONTROL_QOS) for t, topic in
                 ((JointState, "joint_states"), (Reference, "reference"), (EsoEstimate, "eso/estimate"))]
+        for pub in pubs:
+            matched(pub)
         makers = (lambda: JointState(name=list(names), position=[0.0] * 3, velocity=[0.0] * 3,
                                      effort=[0.0] * 3),
                   lambda: Reference(position=0.5, velocity=0.0, acceleration=0.0),
@@ -756,6 +769,7 @@ def _second_source(env: dict[str, str], topic: str, seconds: float, rate: float)
     }[topic]
     with foreign_node(env, "second_source") as node:
         pub = node.create_publisher(kind, topic, CONTROL_QOS)
+        matched(pub)
 
         def send(_: int) -> None:
             msg = make()

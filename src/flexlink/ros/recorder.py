@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import importlib
 import struct
+import sys
 import threading
 import time
 from collections.abc import Mapping
@@ -128,6 +129,8 @@ class Recorder(ObserverNode):
         self.path = Path(bag)
         self._writer = BagWriter(self.path, (), compress=compress)
         self._lock = threading.Lock()
+        self._shut = False  # close() has run (_closed alone: no more writes, also after a failure)
+        self.failure: str | None = None  # why the bag could not be written, once it could not
         # distinct sample stamps per stamped topic, in bounded memory: stamps within STAMP_WINDOW_NS of
         # the newest are held (stamp -> bit mask of the topics that carried it); older ones are counted
         # into the totals and dropped (sets of every stamp grew the recorder by 690 MB in a 30-minute soak)
@@ -200,12 +203,25 @@ class Recorder(ObserverNode):
         with self._lock:
             if self._closed:
                 return
-            if topic not in self._writer.connections:
-                self._writer.add_topic(self._describe(topic, msgtype))
-            self._writer.write(topic, now, data)
+            try:
+                if topic not in self._writer.connections:
+                    self._writer.add_topic(self._describe(topic, msgtype))
+                self._writer.write(topic, now, data)
+            except OSError as err:
+                self._failed(err)
+                return
             if self._stamped[topic]:
                 sec, nsec = _STAMP.unpack_from(data, 4)
                 self._count_stamp(topic, sec * 1_000_000_000 + nsec)
+
+    def _failed(self, err: OSError) -> None:
+        """The bag cannot be written (a full disk): say so once, naming the bag, and record no more; the
+        graph goes on (the recorder is an observer). Called with the lock held."""
+        self._closed = True
+        self.failure = (f"recording to {self.path} failed: {err.strerror or err}; the run goes on "
+                        f"unrecorded; the bag is readable up to its last complete chunk (flexlink bag info "
+                        f"{self.path} --recover NEW_BAG)")
+        print(f"flexlink: {self.failure}", file=sys.stderr, flush=True)
 
     def poll_tap(self) -> None:
         """Write what the tapped publishers wrote since the last poll (the timer's, and a last one at
@@ -232,9 +248,13 @@ class Recorder(ObserverNode):
             if self._closed:
                 return
             for wall_ns, topic, msgtype, stamp_ns, data in batch:
-                if topic not in self._writer.connections:
-                    self._writer.add_topic(self._describe(topic, msgtype))
-                self._writer.write(topic, wall_ns, data)
+                try:
+                    if topic not in self._writer.connections:
+                        self._writer.add_topic(self._describe(topic, msgtype))
+                    self._writer.write(topic, wall_ns, data)
+                except OSError as err:
+                    self._failed(err)
+                    return
                 if self._stamped[topic]:
                     self._count_stamp(topic, stamp_ns)
 
@@ -290,13 +310,19 @@ class Recorder(ObserverNode):
         wait_until_quiet(total, quiet, timeout)
 
     def close(self) -> None:
-        """Stop recording and close the bag properly (metadata.yaml written); idempotent."""
+        """Stop recording and close the bag properly (metadata.yaml written); idempotent. After a write
+        failure (:attr:`failure`) the bag is closed as far as the disk allows."""
         with self._lock:
-            if self._closed:
+            if self._closed and self._shut:
                 return
-            self._closed = True
+            self._closed = self._shut = True
         self.stop()
-        self._writer.close()
+        try:
+            self._writer.close()
+        except OSError as err:
+            if self.failure is None:
+                with self._lock:
+                    self._failed(err)
         if self._tap is not None:
             with self._tap_lock:
                 self._tap.close()
