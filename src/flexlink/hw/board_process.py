@@ -6,7 +6,7 @@ that dies (SIGKILL, a crash) leaves the board's watchdog to put 0 V, as on the r
 and an end of file when the peer is gone, however it died). The board process keeps the 1/period sample
 clock on its monotonic clock (absolute deadlines), runs :class:`~flexlink.hw.virtual.VirtualBoard`'s
 physics one period per sample with the output held, and sends every sample; between samples it takes the
-bridge's writes. The watchdog counts board periods since the last write, as the card's does.
+bridge's writes. The watchdog counts the samples offered since the last write (:func:`serve`).
 
 Messages: a sample is ``SAMPLE`` (index k, encoder counts, gauge volts, watchdog expired since the last
 sample sent); a write is ``WRITE`` (volts); the board says ``READY`` once its physics is compiled. A
