@@ -60,7 +60,10 @@ def install_signal_handlers() -> None:
     signal.signal(signal.SIGINT, _interrupt)
     signal.signal(signal.SIGTERM, _interrupt)
     signal.signal(signal.SIGHUP, _hangup)
-    faulthandler.register(signal.SIGUSR1, all_threads=True)
+    try:  # the process's own stderr: a caller's replacement (pytest's capture) may have no descriptor
+        faulthandler.register(signal.SIGUSR1, file=sys.__stderr__, all_threads=True)
+    except (AttributeError, ValueError, OSError):  # no stderr descriptor at all (pythonw, closed fd 2)
+        pass
 
 
 def child_env(env: dict[str, str] | None = None) -> dict[str, str]:
