@@ -154,3 +154,23 @@ def test_a_gap_beyond_the_restart_gap_restarts_the_observer_at_the_measured_angl
     restarted = ESO(DEFAULTS["omega0"], DEFAULTS["b0"], DEFAULTS["h"], x1=0.5)
     restarted.update(0.5, 0.0)
     assert (est.x1_hat, est.x2_hat, est.f_hat) == restarted.update(0.5, 0.0)
+
+
+def test_a_second_joint_states_publisher_stops_the_estimates_until_it_is_gone(ros, eso_graph):
+    # a second plant on the domain: its samples are on the same time line and cannot be told apart
+    node, send, estimates = eso_graph
+    send(state(0, 0.0, 0.0), 1)
+    send(state(1, 1e-3, 0.1), 2)
+    second = ros.publisher(JointState, "joint_states")
+    ros.wait_for(lambda: node.sources == 2, what="the eso counted two publishers")
+    refused = node.rejected
+    second.publish(state(2, 0.3, 0.0))
+    send.publish(state(3, 2e-3, 0.1))
+    ros.wait_for(lambda: node.rejected == refused + 2, what="both samples refused")
+    ros.helper.destroy_publisher(second)
+    ros.wait_for(lambda: node.sources == 1, what="the eso counted one publisher")
+    # the observer restarts at the next sample's measured angle, as at the start of a run
+    est = send(state(4, 3e-3, 0.1), 3)
+    assert to_ns(est.header.stamp) == 4_000_000
+    fresh = ESO(DEFAULTS["omega0"], DEFAULTS["b0"], DEFAULTS["h"], x1=3e-3)
+    assert (est.x1_hat, est.x2_hat, est.f_hat) == fresh.update(3e-3, 0.1)
