@@ -13,7 +13,7 @@ move the observer's time base ahead of every later sample) or a real gap (a star
 0.144 s on CI): then both are used, the gap bridged by the gap's own discretisation, the state kept, or,
 beyond ``RESTART_GAP`` (a restarted plant), the observer restarts at the measured angle.
 
-Sources: the joint_states publishers are counted every ``SOURCE_WATCH`` s; while there is more than one
+Sources: the joint_states publishers are counted at every sample; while there is more than one
 (a second plant, a bag played on the graph's domain), every sample is refused and nothing is published
 (the controller's estimate goes stale: zero torque); with one left, the observer restarts at its next
 sample.
@@ -42,8 +42,6 @@ from flexlink_msgs.msg import EsoEstimate
 NODE_PARAMS = (MAX_GAP,)
 READ_ONLY = ("h",)
 RESTART_GAP = 1.0  # s: a confirmed gap longer than this restarts the observer at the measured angle
-# s between counts of the joint_states publishers (a call into the middleware: not one per sample)
-SOURCE_WATCH = 0.1
 
 
 class EsoNode(Node):
@@ -61,8 +59,7 @@ class EsoNode(Node):
         self._last_ns = -1
         self._pub = self.create_publisher(EsoEstimate, "eso/estimate", CONTROL_QOS)
         self._state_sub = self.create_subscription(JointState, "joint_states", self._on_state, INPUT_QOS)
-        self.sources = 0  # joint_states publishers matched at the last count
-        self.create_timer(SOURCE_WATCH, self._count_sources)
+        self.sources = 0  # joint_states publishers matched, counted at each sample
         self.get_logger().info(f"ESO omega0 = {self.p['omega0']:g} rad/s, b0 = {self.p['b0']:g}, h = "
                                f"{self.p['h']:g} s; starts at the first joint_states' hub angle")
 
@@ -75,7 +72,8 @@ class EsoNode(Node):
         """More than one joint_states publisher (a second plant, a bag played on the graph's domain): their
         samples cannot be told apart (same time line; rclpy gives no publisher identity), and taking both
         lost the arm (the fault campaign: 22.9 rad). No estimate while they last (the controller's goes
-        stale: zero torque); with one left, the observer restarts at its next sample."""
+        stale: zero torque); with one left, the observer restarts at its next sample. Counted at every
+        sample (under a microsecond), so no sample of a second source is taken once DDS has matched it."""
         n = self._state_sub.get_publisher_count()
         if n > 1 and self.sources <= 1:
             self.get_logger().error(
@@ -88,6 +86,7 @@ class EsoNode(Node):
         self.sources = n
 
     def _on_state(self, msg: JointState) -> None:
+        self._count_sources()
         if self.sources > 1:
             self._reject(f"joint_states has {self.sources} publishers: no estimate until one is left")
             return

@@ -162,13 +162,15 @@ def test_a_second_joint_states_publisher_stops_the_estimates_until_it_is_gone(ro
     send(state(0, 0.0, 0.0), 1)
     send(state(1, 1e-3, 0.1), 2)
     second = ros.publisher(JointState, "joint_states")
-    ros.wait_for(lambda: node.sources == 2, what="the eso counted two publishers")
+    ros.wait_for(lambda: second.get_subscription_count() >= 1, what="the second publisher matched")
+    ros.wait_for(lambda: node._state_sub.get_publisher_count() == 2, what="the eso matched it")
     refused = node.rejected
     second.publish(state(2, 0.3, 0.0))
     send.publish(state(3, 2e-3, 0.1))
     ros.wait_for(lambda: node.rejected == refused + 2, what="both samples refused")
+    assert node.sources == 2 and len(estimates) == 2
     ros.helper.destroy_publisher(second)
-    ros.wait_for(lambda: node.sources == 1, what="the eso counted one publisher")
+    ros.wait_for(lambda: node._state_sub.get_publisher_count() == 1, what="the eso saw it gone")
     # the observer restarts at the next sample's measured angle, as at the start of a run
     est = send(state(4, 3e-3, 0.1), 3)
     assert to_ns(est.header.stamp) == 4_000_000
