@@ -201,18 +201,23 @@ class Recorder(ObserverNode):
     def _on_message(self, topic: str, msgtype: str, data: bytes) -> None:
         now = time.time_ns()
         with self._lock:
-            if self._closed:
-                return
-            try:
-                if topic not in self._writer.connections:
-                    self._writer.add_topic(self._describe(topic, msgtype))
-                self._writer.write(topic, now, data)
-            except OSError as err:
-                self._failed(err)
+            if self._closed or not self._write(topic, msgtype, now, data):
                 return
             if self._stamped[topic]:
                 sec, nsec = _STAMP.unpack_from(data, 4)
                 self._count_stamp(topic, sec * 1_000_000_000 + nsec)
+
+    def _write(self, topic: str, msgtype: str, log_ns: int, data: bytes) -> bool:
+        """One message into the bag (its topic added first); False once the bag cannot be written (the
+        recording has stopped: :meth:`_failed`). Called with the lock held."""
+        try:
+            if topic not in self._writer.connections:
+                self._writer.add_topic(self._describe(topic, msgtype))
+            self._writer.write(topic, log_ns, data)
+        except OSError as err:
+            self._failed(err)
+            return False
+        return True
 
     def _failed(self, err: OSError) -> None:
         """The bag cannot be written (a full disk): say so once, naming the bag, and record no more; the
@@ -248,12 +253,7 @@ class Recorder(ObserverNode):
             if self._closed:
                 return
             for wall_ns, topic, msgtype, stamp_ns, data in batch:
-                try:
-                    if topic not in self._writer.connections:
-                        self._writer.add_topic(self._describe(topic, msgtype))
-                    self._writer.write(topic, wall_ns, data)
-                except OSError as err:
-                    self._failed(err)
+                if not self._write(topic, msgtype, wall_ns, data):
                     return
                 if self._stamped[topic]:
                     self._count_stamp(topic, stamp_ns)
