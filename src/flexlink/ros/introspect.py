@@ -3,7 +3,12 @@
 ros2cli is not installable here (issue 12); these work over the real graph with any message type the
 environment has, flexlink's own included. One short-lived node on a context of its own (as `flexlink param`)
 and the lean executor. Discovery has no "done" event: a command polls the graph until the names it needs
-appear or ``spin_time`` passes (ros2cli's ``--spin-time`` has the same role without a daemon).
+appear or ``spin_time`` passes (ros2cli's ``--spin-time`` has the same role without a daemon). A command
+that lists the whole graph (``topic list``, ``node list``) first listens for one DDS announcement period
+(``ANNOUNCE_PERIOD``): a participant whose first exchange with ours was missed announces itself again within
+it. Here (Fast DDS) a new participant's first exchange is often not answered: in 40 fresh processes, quiet and
+with a busy core, about half found the sim container's nodes only from its periodic announcement, up to 3.1 s
+after they started listening.
 
 - ``echo`` prints each message as YAML followed by ``---``, as `ros2 topic echo` (``--field a.b`` one field,
   ``--once``, ``--times N``); arrays as lists, bytes as integers.
@@ -41,9 +46,12 @@ from flexlink.ros.convert import MessageError, raw_stamp_ns
 from flexlink.ros.executor import LeanExecutor
 
 SPIN_TIME = 5.0  # s: how long discovery may take before a name is declared unknown (2 s missed a busy graph)
-# s without a new node before the list is taken as complete: each process (DDS participant) brings its nodes
-# at once, but a loaded CI machine discovered the sim container's over 1 s after the live view's
-NODES_QUIET = 2.0
+# s: every participant re-announces itself to all it knows and to the multicast port this often (Fast DDS's
+# leaseDuration_announcementperiod default; the rmw here), and a margin for a loaded machine to handle it and
+# the node names that follow it (0.5 s missed 1 in 20 lists with a busy core)
+ANNOUNCE_PERIOD, ANNOUNCE_MARGIN = 3.0, 1.0
+NODES_QUIET = 0.5  # s without a change before a list heard for an announcement period is complete
+ENDPOINTS_QUIET = 2.0  # s without a change before a found node's endpoints are complete
 
 
 class IntrospectError(InputError):
@@ -189,6 +197,7 @@ class Graph:
         self.node = Node("flexlink_introspect", context=self.context, start_parameter_services=False)
         self.executor = LeanExecutor(context=self.context)
         self.executor.add_node(self.node)
+        self.listening_since = time.monotonic()
 
     def close(self) -> None:
         self.executor.shutdown()
@@ -213,24 +222,26 @@ class Graph:
             name: types for name, types in self.node.get_topic_names_and_types() if not name.startswith("/_")
         }
 
-    def settled(self, look: Callable[[], Any], quiet: float = 0.5) -> Any:
-        """``look()`` once discovery stopped changing it (``quiet`` s unchanged) or spin_time passed."""
+    def settled(self, look: Callable[[], Any], quiet: float = 0.5, whole_graph: bool = False) -> Any:
+        """``look()`` once discovery stopped changing it (``quiet`` s unchanged) or spin_time passed; with
+        ``whole_graph``, not before every live participant has announced itself once (module docstring)."""
         end, last, since = time.monotonic() + self.spin_time, None, time.monotonic()
+        heard = self.listening_since + (ANNOUNCE_PERIOD + ANNOUNCE_MARGIN if whole_graph else 0.0)
         while time.monotonic() < end:
             now = look()
             if now != last:  # endpoint infos compare by value (their repr is the object's address)
                 last, since = now, time.monotonic()
-            elif time.monotonic() - since > quiet:
+            elif time.monotonic() - since > quiet and time.monotonic() >= heard:
                 break
             self.spin_for(0.05)
         return last
 
     def settled_topics(self) -> dict[str, list[str]]:
         """The topic list: once another participant's topic is seen (our own node has /rosout and
-        /parameter_events), and discovery stopped adding to it."""
+        /parameter_events), every participant was heard from, and discovery stopped adding to it."""
         own = set(self.topics())
         self.until(lambda: set(self.topics()) - own)
-        return self.settled(self.topics, quiet=1.0) or {}
+        return self.settled(self.topics, quiet=1.0, whole_graph=True) or {}
 
     def resolve(self, topic: str) -> str:
         return self.node.resolve_topic_name(topic)
@@ -447,7 +458,7 @@ def topic_pub(
 def node_list(out: TextIO, spin_time: float = SPIN_TIME) -> int:
     with graph(spin_time) as g:
         g.until(g.nodes)  # the first one, then the list settles
-        for name in g.settled(g.nodes, quiet=NODES_QUIET):
+        for name in g.settled(g.nodes, quiet=NODES_QUIET, whole_graph=True):
             print(name, file=out)
     return 0
 
@@ -472,7 +483,7 @@ def node_info(out: TextIO, full: str, spin_time: float = SPIN_TIME) -> int:
         # its endpoints arrive after it, not all in one discovery message (a CI run printed the controller's
         # subscribers and no publishers 0.3 s after the node was seen): the first, then until they settle
         g.until(lambda: any(endpoints()))
-        found = g.settled(endpoints, quiet=NODES_QUIET) or endpoints()
+        found = g.settled(endpoints, quiet=ENDPOINTS_QUIET) or endpoints()
         print(f"{ns.rstrip('/')}/{name}", file=out)
         for (title, _), entries in zip(sections, found, strict=True):
             print(f"  {title}:", file=out)
