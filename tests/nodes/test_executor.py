@@ -343,3 +343,34 @@ def test_a_tick_that_raises_ends_the_spin_naming_the_node(spun):
     assert isinstance(s.errors[0], CallbackError)
     assert "node 'lean_every_raises' failed in a timer callback: RuntimeError: integration diverged" in str(
         s.errors[0])
+
+
+def test_while_ticks_run_a_service_waits_for_the_slack_after_a_tick_and_is_answered(ros, spun):
+    # a request that came in the second half of a period waits for the next tick to pass: a service
+    # callback (a parameter set: 0.2 ms in a slow hour) never delays a tick
+    server = spun("lean_slack_server")
+    periodic = server.executor.every(0.02, lambda k, periods: True, server.node)
+    slack: list[float] = []
+
+    def answer(request, response):
+        slack.append((periodic.next_deadline() - time.monotonic()) / periodic.period)
+        response.success = True
+        return response
+
+    server.node.create_service(Trigger, "lean_slack", answer)
+    client_node = Node("lean_slack_client", context=ros.context)
+    executor = LeanExecutor(context=ros.context)
+    executor.add_node(client_node)
+    client = client_node.create_client(Trigger, "lean_slack")
+    try:
+        assert client.wait_for_service(timeout_sec=TIMEOUT_S)
+        for k in range(20):  # sent at times spread over the period: about half of them in its second half
+            time.sleep(0.0037 * (k % 5))
+            future = client.call_async(Trigger.Request())
+            executor.spin_until_future_complete(future, timeout_sec=TIMEOUT_S)
+            assert future.done() and future.result().success
+    finally:
+        executor.shutdown()
+        client_node.destroy_node()
+    assert len(slack) == 20 and min(slack) >= 0.5, slack
+    assert server.executor.deferred >= 1

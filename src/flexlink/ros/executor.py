@@ -33,6 +33,11 @@ trivial nodes: 950 lockstep steps/s, 6 % of realtime deadlines met). This execut
   delay margin (the fault campaign, issue 10: a controller SIGSTOPped for 50 ms left the realtime arm
   oscillating).
 
+- while periodic ticks run, serves a service request (a parameter set: 0.2 ms of CPU in a slow hour) only
+  when the next deadline is at least ``SERVICE_SLACK`` of a period away, i.e. after the tick's chain of
+  callbacks: a request taken later waits in a queue of its own until then, so it never delays a tick (200
+  parameter sets a second cost a realtime run 0.0003-0.0027 of its deadlines, the fault campaign's storm).
+
 Callback groups are not consulted: one thread runs every callback, so nothing runs concurrently anyway.
 
 It relies on rclpy internals (``_rclpy.WaitSet``, the entity handles, ``Subscription._callback_type``,
@@ -79,6 +84,7 @@ WAIT_THREAD_TIMEOUT = 1_000_000_000
 DDS_POLL = 0.001
 DISARM_POLL = 0.01  # s between wakes of the wait thread while taking the wait set back
 LOCAL_BATCH = 64  # local deliveries run per spin_once between two checks for DDS work
+SERVICE_SLACK = 0.5  # of a period: a service runs only with at least this long left to the next deadline
 
 
 def newest_only(subscription: Subscription) -> Subscription:
@@ -236,6 +242,8 @@ class LeanExecutor(Executor):
         self.on_idle: list = []
         self.rebuilds = 0  # how often the wait set was built (tests check it is not per wake)
         self._skipped = 0  # taken from DDS by a newest_only subscription and never handed to its callback
+        self._requests: list[tuple] = []  # (service, node, request, header) taken, waiting for slack
+        self.deferred = 0  # service requests that waited for slack (tests check that they do)
 
     @property
     def rcl_waits(self) -> int:
@@ -423,6 +431,10 @@ class LeanExecutor(Executor):
             if waiter.state == "idle" and not self._wait_here(ws, 0.0):
                 return
         else:
+            if self._requests and self._slack():
+                with self._work_tracker:
+                    self._serve(self._requests.pop(0))
+                return
             wait = self.max_wait
             if timeout_sec is not None and timeout_sec >= 0:
                 wait = min(timeout_sec, wait)
@@ -556,10 +568,13 @@ class LeanExecutor(Executor):
             if not self._live(srv, node, "services"):
                 continue
             request, header = srv.handle.service_take_request(srv.srv_type.Request)
-            if header is not None:
-                response = self._guarded(node, "service", srv.callback, request, srv.srv_type.Response())
-                if isinstance(response, srv.srv_type.Response):
-                    srv.send_response(response, header)
+            if header is None:
+                continue
+            if self._requests or not self._slack():
+                self._requests.append((srv, node, request, header))
+                self.deferred += 1
+            else:
+                self._serve((srv, node, request, header))
         for pointer in handle.get_ready_entities("client"):
             client, node = ws.clients[pointer]
             if not self._live(client, node, "clients"):
@@ -573,6 +588,19 @@ class LeanExecutor(Executor):
                 continue  # the request was cancelled
             future._set_executor(self)
             future.set_result(response)
+
+    def _slack(self) -> bool:
+        """Whether a service may run now: no periodic tick, or the next one SERVICE_SLACK of a period away."""
+        now = time.monotonic()
+        return all(p.next_deadline() - now >= SERVICE_SLACK * p.period for p in self._periodic)
+
+    def _serve(self, taken: tuple) -> None:
+        srv, node, request, header = taken
+        if node is not None and srv not in node.services:  # destroyed while its request waited
+            return
+        response = self._guarded(node, "service", srv.callback, request, srv.srv_type.Response())
+        if isinstance(response, srv.srv_type.Response):
+            srv.send_response(response, header)
 
     def _take(self, sub: Subscription, local: LocalSubscription | None) -> tuple | None:
         """The next message from DDS, past the copies of local publishers' messages (delivered already)."""
