@@ -21,6 +21,11 @@ time stops with the inputs, lost input is a stall that the plant reports. Before
 each needed input nothing is published. Ages are stamp differences, so the node reads no clock: it needs
 no use_sim_time in lockstep, and a node clock in another time domain cannot make every input look stale.
 
+Rejoin: at the first command after more than ``stale_timeout`` without one (stale inputs, a stopped
+node), and at a first command of the run more than REJOIN_NOTICE off the reference, the law tracks a
+smooth path from the hub angle and rate it acts on back to the reference in ``rejoin_time`` s
+(flexlink.control.rejoin) instead of meeting the whole error at once.
+
 Parameters: ``law`` and every law parameter (ROS name ``lambda`` is the core's ``lam``) are retunable;
 each change rebuilds the law from the current values (the laws are memoryless) and takes effect at the
 next sample; a switch of ``law`` hands the torque over linearly in ``switch_samples`` samples
@@ -49,6 +54,7 @@ from flexlink.control.laws import (
     make_law,
     public_name,
 )
+from flexlink.control.rejoin import Rejoin
 from flexlink.control.state_observer import StateObserver
 from flexlink.errors import ControlError
 from flexlink.model.arm import ARM_PARAMS, ArmModel, ArmParameters
@@ -89,6 +95,9 @@ CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (
     *_law_specs(),
     ParamSpec("switch_samples", 100, "a law switch hands the torque over from the old law to the new one "
               "linearly over this many samples (bumpless transfer; 1 = switch at once)", low=1),
+    ParamSpec("rejoin_time", 1.0, "after more than stale_timeout without a computed command, the law tracks "
+              "a smooth path from the hub's estimated angle and rate back to the reference, this long "
+              "(flexlink.control.rejoin; 0 = meet the whole error at once)", "s", low=0.0, high=60.0),
     ParamSpec("h", 1e-3, "sample period of joint_states (computed torque's state observer)", "s",
               low=0.0, low_open=True),
     ParamSpec("stale_timeout", 0.05, "a needed input older than this makes the controller command zero "
@@ -100,6 +109,7 @@ CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (
 READ_ONLY = ("model.modes", "h")
 OBSERVER_RESTART = 100  # periods: a longer gap restarts computed torque's state observer
 CLOCK_DOMAIN_NS = 86_400 * 10**9  # inputs a day apart: different clocks, not a late node
+REJOIN_NOTICE = 1e-3  # rad: a first command further off the reference rejoins it (a late start)
 
 
 def law_values(law: str, values: dict) -> dict:
@@ -151,6 +161,8 @@ class ControllerNode(Node):
         self._mismatch_ns = -1
         self._inputs: dict[str, tuple | None] = {"estimate": None, "reference": None, "joint_states": None}
         self._done_ns = -1  # newest stamp a command was published for
+        self._computed_ns = -1  # newest stamp a command was computed (not stale) for
+        self._rejoin = Rejoin(self.p["rejoin_time"])
         self._line: TimeLine[tuple] = TimeLine(seconds_to_ns(self.p["max_gap"]))  # the states' stamps
         self._refusals = Refusals(self.get_logger().warning, "input")
         self._cmd_pub = self.create_publisher(Float64, "torque_command", CONTROL_QOS)
@@ -175,6 +187,7 @@ class ControllerNode(Node):
 
     def _apply(self, changes: dict, merged: dict) -> None:
         self._line.max_gap_ns = seconds_to_ns(merged["max_gap"])
+        self._rejoin.duration = merged["rejoin_time"]
         model = self.model
         if any(name.startswith("model.") for name in changes):
             model = ArmModel(_arm(merged), basis=self._basis)
@@ -253,14 +266,33 @@ class ControllerNode(Node):
     def _compute(self, ns: int) -> None:
         est, ref, js = (self._inputs[n] for n in ("estimate", "reference", "joint_states"))
         q, dq = (js[1].q, js[1].dq) if js is not None else (None, None)
+        e = est[1] if est is not None else (0.0, 0.0, 0.0)
         try:
             if self.law.name == "computed_torque":
                 q, dq = self._observe(js[1])
-            out = self.law.compute(ref[1], est[1] if est is not None else (0.0, 0.0, 0.0), q, dq)
+            if self._computed_ns < ns - seconds_to_ns(self.p["stale_timeout"]):  # the first command, too
+                self._resume(ns, *((q[0], dq[0]) if self.law.name == "computed_torque" else e[:2]), ref[1])
+            out = self.law.compute(self._rejoin(ns, ref[1]), e, q, dq)
         except ControlError as err:
             self.get_logger().error(f"no command for t={ns * 1e-9:.6f} s: {err}", throttle_duration_sec=1.0)
             return
+        self._computed_ns = ns
         self._publish(ns, out, stale=False)
+
+    def _resume(self, ns: int, q: float, dq: float, ref) -> None:
+        """The first command after more than stale_timeout without one, or a first command of the run more
+        than REJOIN_NOTICE off the reference (a late start; a normal one is on it and is left alone, so a
+        run's commands stay the batch loop's): the law rejoins the reference from the hub angle and rate it
+        acts on (flexlink.control.rejoin)."""
+        if self._computed_ns < 0 and abs(q - ref.position) <= REJOIN_NOTICE:
+            return
+        self._rejoin.start(ns, q, dq, ref)
+        if self._rejoin.active:
+            after = f"after {(ns - self._computed_ns) * 1e-9:.3f} s without a command" if \
+                self._computed_ns >= 0 else "late: the first command"
+            self.get_logger().warning(
+                f"control resumes {after}: rejoining the reference from {q - ref.position:+.4f} rad off in "
+                f"{self._rejoin.duration:g} s (rejoin_time)")
 
     def _observe(self, sample: JointSample) -> tuple:
         """Computed torque's estimate of (q, dq) at ``sample``: its measured hub angle and applied torque."""

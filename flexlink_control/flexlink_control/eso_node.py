@@ -15,8 +15,10 @@ beyond ``RESTART_GAP`` (a restarted plant), the observer restarts at the measure
 
 Sources: the joint_states publishers are counted at every sample; while there is more than one
 (a second plant, a bag played on the graph's domain), every sample is refused and nothing is published
-(the controller's estimate goes stale: zero torque); with one left, the observer restarts at its next
-sample.
+(the controller's estimate goes stale: zero torque); with one left, the observer restarts at the first
+sample that confirms the one before it (within what the hub can move between them, ``HUB_SPEED_MAX``):
+samples of the second source still queued would otherwise start it at the other arm's angle (0.78 rad off
+in the fault campaign; the observer's transient sent f_hat to 2000 rad/s^2 and the arm 0.7 rad off).
 
 Bad input: a JointState with wrong names or lengths, non-finite values or a stamp older than the last
 one is rejected (counted, throttled warning; the estimate is unchanged and nothing is published). A
@@ -42,6 +44,9 @@ from flexlink_msgs.msg import EsoEstimate
 NODE_PARAMS = (MAX_GAP,)
 READ_ONLY = ("h",)
 RESTART_GAP = 1.0  # s: a confirmed gap longer than this restarts the observer at the measured angle
+# rad/s: faster than the hub can turn (the SRV02 at 6 V without load turns about 10 rad/s): two samples whose
+# angles differ by more than this in their stamps' difference are not of one arm
+HUB_SPEED_MAX = 20.0
 
 
 class EsoNode(Node):
@@ -57,6 +62,8 @@ class EsoNode(Node):
         self._k = 0  # index of the last sample on that time base
         self._last: EsoEstimate | None = None
         self._last_ns = -1
+        self._confirm = False  # the next start needs a sample that the one after it confirms
+        self._candidate: JointSample | None = None
         self._pub = self.create_publisher(EsoEstimate, "eso/estimate", CONTROL_QOS)
         self._state_sub = self.create_subscription(JointState, "joint_states", self._on_state, INPUT_QOS)
         self.sources = 0  # joint_states publishers matched, counted at each sample
@@ -82,7 +89,7 @@ class EsoNode(Node):
         elif n <= 1 < self.sources:
             self.get_logger().warning("one joint_states publisher again: the observer restarts at its next "
                                       "sample")
-            self.eso, self._last = None, None
+            self.eso, self._last, self._confirm, self._candidate = None, None, True, None
         self.sources = n
 
     def _on_state(self, msg: JointState) -> None:
@@ -116,6 +123,8 @@ class EsoNode(Node):
         """Advance the observer to sample ``s`` (started at it if it has no state) and publish."""
         # the sample's index on the time base of the first one: jitter in a realtime stamp (published late
         # by less than h/2) does not count as a gap, while a period integrated unpublished does
+        if self.eso is None and self._confirm and not self._confirmed(s):
+            return
         k = round((s.ns - self._origin_ns) / self._h_ns)
         periods = max(1, k - self._k)
         if self.eso is None:
@@ -126,6 +135,15 @@ class EsoNode(Node):
         est = self.eso.update(s.q[0], s.tau, periods)
         self._last, self._last_ns = eso_estimate(s.ns, est, self.eso.omega0, self.eso.b0), s.ns
         self._pub.publish(self._last)
+
+    def _confirmed(self, s: JointSample) -> bool:
+        """Whether ``s`` confirms the restart's candidate, the sample before it (module docstring); if not,
+        ``s`` is the candidate."""
+        c, self._candidate = self._candidate, s
+        if c is None or abs(s.q[0] - c.q[0]) > HUB_SPEED_MAX * max((s.ns - c.ns) * 1e-9, self.p["h"]):
+            return False
+        self._confirm = False
+        return True
 
     def _reject(self, reason: str) -> None:
         self._refusals.refuse(reason)

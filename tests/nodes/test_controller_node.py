@@ -95,7 +95,10 @@ def test_stale_input_commands_zero_torque_and_is_flagged_until_fresh_inputs_retu
     assert "estimate is 0.100 s old" in warning[0] and "reference is 0.100 s old" in warning[0]
     io.send(1101 * MS, js=False)
     fresh = io.status_number(3)
-    assert not fresh.stale and fresh.tau == make_law("robust_adrc", kf=0.0).compute(REF, EST).tau
+    # 101 ms without a command: the law rejoins the reference from the estimated hub state
+    # (flexlink.control.rejoin), so its reference is, at this first sample, the estimate's angle and rate
+    rejoin = RefSample(EST[0], EST[1], REF[2])
+    assert not fresh.stale and fresh.tau == make_law("robust_adrc", kf=0.0).compute(rejoin, EST).tau
     io.send(1102 * MS)
     assert not io.status_number(4).stale
     assert node.stale_count == 1

@@ -171,8 +171,11 @@ def test_a_second_joint_states_publisher_stops_the_estimates_until_it_is_gone(ro
     assert node.sources == 2 and len(estimates) == 2
     ros.helper.destroy_publisher(second)
     ros.wait_for(lambda: node._state_sub.get_publisher_count() == 1, what="the eso saw it gone")
-    # the observer restarts at the next sample's measured angle, as at the start of a run
-    est = send(state(4, 3e-3, 0.1), 3)
-    assert to_ns(est.header.stamp) == 4_000_000
-    fresh = ESO(DEFAULTS["omega0"], DEFAULTS["b0"], DEFAULTS["h"], x1=3e-3)
-    assert (est.x1_hat, est.x2_hat, est.f_hat) == fresh.update(3e-3, 0.1)
+    # the observer restarts at the first sample the one before it confirms: a sample of the other arm still
+    # queued (0.3 rad) starts nothing, nor does the first of ours after it (0.297 rad from it in 1 ms)
+    send.publish(state(4, 0.3, 0.0))
+    send.publish(state(5, 3e-3, 0.1))
+    est = send(state(6, 4e-3, 0.1), 3)
+    assert to_ns(est.header.stamp) == 6_000_000
+    fresh = ESO(DEFAULTS["omega0"], DEFAULTS["b0"], DEFAULTS["h"], x1=4e-3)
+    assert (est.x1_hat, est.x2_hat, est.f_hat) == fresh.update(4e-3, 0.1)
