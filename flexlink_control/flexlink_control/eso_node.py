@@ -13,12 +13,17 @@ move the observer's time base ahead of every later sample) or a real gap (a star
 0.144 s on CI): then both are used, the gap bridged by the gap's own discretisation, the state kept, or,
 beyond ``RESTART_GAP`` (a restarted plant), the observer restarts at the measured angle.
 
-Sources: the joint_states publishers are counted at every sample; while there is more than one
-(a second plant, a bag played on the graph's domain), every sample is refused and nothing is published
-(the controller's estimate goes stale: zero torque); with one left, the observer restarts at the first
-sample that confirms the one before it (within what the hub can move between them, ``HUB_SPEED_MAX``):
-samples of the second source still queued would otherwise start it at the other arm's angle (0.78 rad off
-in the fault campaign; the observer's transient sent f_hat to 2000 rad/s^2 and the arm 0.7 rad off).
+Sources: a sample whose hub angle is further from the observer's prediction (x1_hat + x2_hat dt) than
+``GATE_MIN`` plus what the hub can turn in the time since the sample after the last one
+(``HUB_SPEED_MAX`` (dt - h)) is not of this arm (a second
+plant, a bag played on the graph's domain: same time line, and rclpy gives no publisher identity): it is
+refused before its stamp is judged, so it changes nothing, and the arm's own samples go on being used.
+Refusing every sample while there were two publishers lost control for as long (a 2 s second plant left
+the link ringing for 10 s). ``GATE_LOCKOUT`` samples refused in a row (the observer itself is off: it
+cannot be the arm that is wrong for so long) restart the observer at the first sample that confirms the
+one before it. An observer with no state (before its first sample, or restarting) has nothing to tell
+two arms apart by: while there is more than one publisher it takes no sample. A second publisher is said
+once, when it is seen.
 
 Bad input: a JointState with wrong names or lengths, non-finite values or a stamp older than the last
 one is rejected (counted, throttled warning; the estimate is unchanged and nothing is published). A
@@ -47,6 +52,10 @@ RESTART_GAP = 1.0  # s: a confirmed gap longer than this restarts the observer a
 # rad/s: faster than the hub can turn (the SRV02 at 6 V without load turns about 10 rad/s): two samples whose
 # angles differ by more than this in their stamps' difference are not of one arm
 HUB_SPEED_MAX = 20.0
+# rad: the prediction error of a sample one period on (an encoder count is 1.5 mrad; the arm's own are under
+# 0.1 mrad in the sim): a second arm at rest is taken only while ours passes within this of it
+GATE_MIN = 5e-3
+GATE_LOCKOUT = 50  # samples refused in a row by the gate (stale_timeout's 50 ms at 1 kHz): restart
 
 
 class EsoNode(Node):
@@ -63,6 +72,7 @@ class EsoNode(Node):
         self._last: EsoEstimate | None = None
         self._last_ns = -1
         self._confirm = False  # the next start needs a sample that the one after it confirms
+        self._gated = 0  # samples refused in a row by _fits
         self._candidate: JointSample | None = None
         self._pub = self.create_publisher(EsoEstimate, "eso/estimate", CONTROL_QOS)
         self._state_sub = self.create_subscription(JointState, "joint_states", self._on_state, INPUT_QOS)
@@ -76,31 +86,45 @@ class EsoNode(Node):
             self.eso.retune(omega0=merged["omega0"], b0=merged["b0"])
 
     def _count_sources(self) -> None:
-        """More than one joint_states publisher (a second plant, a bag played on the graph's domain): their
-        samples cannot be told apart (same time line; rclpy gives no publisher identity), and taking both
-        lost the arm (the fault campaign: 22.9 rad). No estimate while they last (the controller's goes
-        stale: zero torque); with one left, the observer restarts at its next sample. Counted at every
-        sample (under a microsecond), so no sample of a second source is taken once DDS has matched it."""
+        """Say a second joint_states publisher once, when it is seen (its samples are gated, _fits)."""
         n = self._state_sub.get_publisher_count()
         if n > 1 and self.sources <= 1:
-            self.get_logger().error(
-                f"joint_states has {n} publishers (a second plant, or a bag played on this domain?): no "
-                "estimate until one is left")
-        elif n <= 1 < self.sources:
-            self.get_logger().warning("one joint_states publisher again: the observer restarts at its next "
-                                      "sample")
-            self.eso, self._last, self._confirm, self._candidate = None, None, True, None
+            self.get_logger().warning(
+                f"joint_states has {n} publishers (a second plant, or a bag played on this domain?): samples "
+                "that do not fit the observer's arm are refused")
         self.sources = n
+
+    def _fits(self, s: JointSample) -> bool:
+        """Whether ``s`` can be of the arm the observer follows (module docstring, Sources)."""
+        if self.eso is None or self._last_ns < 0:
+            return True
+        dt = max((s.ns - self._last_ns) * 1e-9, self.p["h"])
+        x1, x2, _ = self.eso.state
+        off = s.q[0] - (x1 + x2 * dt)
+        if abs(off) <= GATE_MIN + HUB_SPEED_MAX * (dt - self.p["h"]):
+            self._gated = 0
+            return True
+        self._gated += 1
+        if self._gated < GATE_LOCKOUT:
+            self._reject(f"hub angle {s.q[0]:.4f} rad is {off:+.4f} rad from the observer's {dt:.4f} s "
+                         "prediction: not this arm (a second joint_states source?)")
+            return False
+        self.get_logger().warning(f"{self._gated} samples in a row did not fit the observer: it restarts")
+        self.eso, self._last, self._confirm, self._candidate, self._gated = None, None, True, None, 0
+        return True
 
     def _on_state(self, msg: JointState) -> None:
         self._count_sources()
-        if self.sources > 1:
-            self._reject(f"joint_states has {self.sources} publishers: no estimate until one is left")
-            return
         try:
             s = joint_sample(msg)
         except MessageError as err:
             self._reject(str(err))
+            return
+        if self.eso is None and self.sources > 1:
+            self._reject(f"joint_states has {self.sources} publishers and the observer no state to tell "
+                         "their arms apart: no estimate until one is left")
+            return
+        if not self._fits(s):
             return
         offer = self._line.offer(s.ns, s)
         for reason in offer.refused:

@@ -11,7 +11,7 @@ from sensor_msgs.msg import JointState
 
 from flexlink.control import ESO, ESO_PARAMS
 from flexlink.ros.convert import joint_state, to_ns
-from flexlink_control.eso_node import EsoNode
+from flexlink_control.eso_node import GATE_LOCKOUT, EsoNode
 from flexlink_msgs.msg import EsoEstimate
 
 NAMES = ["hub", "mode1", "mode2"]
@@ -56,7 +56,9 @@ def test_estimates_are_stamped_like_the_state_and_equal_the_core_eso(eso_graph):
     (lambda m: setattr(m, "effort", [0.1]), "entries"),
     (lambda m: setattr(m, "position", [math.nan, 0.0, 0.0]), "non-finite"),
     (lambda m: setattr(m, "effort", [math.inf, 0.0, 0.0]), "non-finite"),
-    (lambda m: setattr(m.header.stamp, "nanosec", 0), "backwards"),
+    # an angle that fits the arm (a wrong one is refused before its stamp is judged): the stamp alone is bad
+    (lambda m: (setattr(m.header.stamp, "nanosec", 0), setattr(m, "position", [1.5e-3, 0.0, 0.0])),
+     "backwards"),
 ])
 def test_bad_joint_states_are_rejected_and_leave_the_estimate_unchanged(ros, eso_graph, bad, reason):
     node, send, estimates = eso_graph
@@ -156,26 +158,54 @@ def test_a_gap_beyond_the_restart_gap_restarts_the_observer_at_the_measured_angl
     assert (est.x1_hat, est.x2_hat, est.f_hat) == restarted.update(0.5, 0.0)
 
 
-def test_a_second_joint_states_publisher_stops_the_estimates_until_it_is_gone(ros, eso_graph):
-    # a second plant on the domain: its samples are on the same time line and cannot be told apart
+def stamped(ns: int, q_r: float, tau: float) -> JointState:
+    return joint_state(ns, NAMES, [q_r, 1e-3, 0.0], [0.1, 0.0, 0.0], tau)
+
+
+def test_a_second_arm_s_samples_are_refused_and_ours_go_on_being_used(ros, eso_graph):
+    # a second plant on the domain, at rest 0.3 rad away, stamped between our samples: its stamps fit the
+    # time line, its angles do not fit the observer's arm
     node, send, estimates = eso_graph
-    send(state(0, 0.0, 0.0), 1)
-    send(state(1, 1e-3, 0.1), 2)
+    core = ESO(DEFAULTS["omega0"], DEFAULTS["b0"], DEFAULTS["h"], x1=0.0)
+    send(state(0, 0.0, 0.1), 1)  # the observer has a state before the second arm appears
+    core.update(0.0, 0.1)
     second = ros.publisher(JointState, "joint_states")
-    ros.wait_for(lambda: second.get_subscription_count() >= 1, what="the second publisher matched")
     ros.wait_for(lambda: node._state_sub.get_publisher_count() == 2, what="the eso matched it")
-    refused = node.rejected
-    second.publish(state(2, 0.3, 0.0))
-    send.publish(state(3, 2e-3, 0.1))
-    ros.wait_for(lambda: node.rejected == refused + 2, what="both samples refused")
-    assert node.sources == 2 and len(estimates) == 2
+    rosout = ros.rosout()
+    for k in range(1, 7):
+        est = send(state(k, 1e-3 * k, 0.1), k + 1)
+        assert (est.x1_hat, est.x2_hat, est.f_hat) == core.update(1e-3 * k, 0.1)
+        refused = node.rejected
+        second.publish(stamped(k * 1_000_000 + 400_000, 0.3, 0.0))
+        ros.wait_for(lambda r=refused: node.rejected == r + 1, what="the second arm's sample refused")
+    assert len(estimates) == 7 and node.gaps == 0
+    said = ros.wait_for(lambda: [m.msg for m in rosout.snapshot() if "do not fit the observer" in m.msg])
+    assert "joint_states has 2 publishers" in said[0]
+
+
+def test_an_observer_with_no_state_takes_no_sample_while_there_are_two_publishers(ros, eso_graph):
+    node, send, estimates = eso_graph
+    second = ros.publisher(JointState, "joint_states")
+    ros.wait_for(lambda: node._state_sub.get_publisher_count() == 2, what="the eso matched it")
+    second.publish(state(0, 0.3, 0.0))  # which arm is ours? nothing tells before the observer has a state
+    ros.wait_for(lambda: node.rejected == 1, what="the sample refused")
     ros.helper.destroy_publisher(second)
     ros.wait_for(lambda: node._state_sub.get_publisher_count() == 1, what="the eso saw it gone")
-    # the observer restarts at the first sample the one before it confirms: a sample of the other arm still
-    # queued (0.3 rad) starts nothing, nor does the first of ours after it (0.297 rad from it in 1 ms)
-    send.publish(state(4, 0.3, 0.0))
-    send.publish(state(5, 3e-3, 0.1))
-    est = send(state(6, 4e-3, 0.1), 3)
-    assert to_ns(est.header.stamp) == 6_000_000
-    fresh = ESO(DEFAULTS["omega0"], DEFAULTS["b0"], DEFAULTS["h"], x1=4e-3)
-    assert (est.x1_hat, est.x2_hat, est.f_hat) == fresh.update(4e-3, 0.1)
+    est = send(state(1, 1e-3, 0.0), 1)
+    assert to_ns(est.header.stamp) == 1_000_000 and est.x1_hat == 1e-3 and len(estimates) == 1
+
+
+def test_after_a_lockout_of_unfitting_samples_the_observer_restarts_at_a_confirmed_sample(ros, eso_graph):
+    # the observer is the one that is off if nothing fits it for GATE_LOCKOUT samples (e.g. a plant
+    # restarted elsewhere within max_gap): it restarts at the first sample the one before it confirms
+    node, send, estimates = eso_graph
+    send(state(0, 0.0, 0.0), 1)
+    # 3 rad away: beyond what the hub can turn (HUB_SPEED_MAX) in the 50 ms since the last sample used
+    for k in range(1, GATE_LOCKOUT):  # one at a time (the input queue keeps the newest 10)
+        send.publish(state(k, 3.0, 0.0))
+        ros.wait_for(lambda k=k: node.rejected == k, what=f"sample {k} refused")
+    send.publish(state(GATE_LOCKOUT, 3.0, 0.0))  # it ends the lockout and is the restart's candidate
+    ros.wait_for(lambda: node.eso is None, what="the observer restarted")
+    est = send(state(GATE_LOCKOUT + 1, 3.0, 0.0), 2)  # it confirms the candidate
+    assert node.rejected == GATE_LOCKOUT - 1
+    assert to_ns(est.header.stamp) == (GATE_LOCKOUT + 1) * 1_000_000 and est.x1_hat == 3.0
