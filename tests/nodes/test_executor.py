@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from importlib.metadata import version
 
 import pytest
@@ -145,15 +147,28 @@ def test_client_future_completes_and_service_answers(ros, spun):
         return response
 
     server.node.create_service(Trigger, "lean_trigger", answer)
-    client_node = Node("lean_client", context=ros.context)
+    with trigger_client(ros, "lean_trigger") as call:
+        result = call()
+        assert result.success and result.message == "ok"
+
+
+@contextmanager
+def trigger_client(ros, service: str) -> Iterator[Callable[[], Trigger.Response]]:
+    """A call of ``service`` (Trigger) from a node on a LeanExecutor of its own, spun until answered."""
+    client_node = Node(f"{service}_client", context=ros.context)
     executor = LeanExecutor(context=ros.context)
     executor.add_node(client_node)
-    client = client_node.create_client(Trigger, "lean_trigger")
-    try:
-        assert client.wait_for_service(timeout_sec=TIMEOUT_S)
+    client = client_node.create_client(Trigger, service)
+
+    def call() -> Trigger.Response:
         future = client.call_async(Trigger.Request())
         executor.spin_until_future_complete(future, timeout_sec=TIMEOUT_S)
-        assert future.done() and future.result().success and future.result().message == "ok"
+        assert future.done()
+        return future.result()
+
+    try:
+        assert client.wait_for_service(timeout_sec=TIMEOUT_S)
+        yield call
     finally:
         executor.shutdown()
         client_node.destroy_node()
@@ -358,19 +373,9 @@ def test_while_ticks_run_a_service_waits_for_the_slack_after_a_tick_and_is_answe
         return response
 
     server.node.create_service(Trigger, "lean_slack", answer)
-    client_node = Node("lean_slack_client", context=ros.context)
-    executor = LeanExecutor(context=ros.context)
-    executor.add_node(client_node)
-    client = client_node.create_client(Trigger, "lean_slack")
-    try:
-        assert client.wait_for_service(timeout_sec=TIMEOUT_S)
+    with trigger_client(ros, "lean_slack") as call:
         for k in range(20):  # sent at times spread over the period: about half of them in its second half
-            time.sleep(0.0037 * (k % 5))
-            future = client.call_async(Trigger.Request())
-            executor.spin_until_future_complete(future, timeout_sec=TIMEOUT_S)
-            assert future.done() and future.result().success
-    finally:
-        executor.shutdown()
-        client_node.destroy_node()
+            time.sleep(0.0037 * (k % 5))  # (not a synchronisation: where in the period the request lands)
+            assert call().success
     assert len(slack) == 20 and min(slack) >= 0.5, slack
     assert server.executor.deferred >= 1
