@@ -14,6 +14,7 @@ fault's schedule, not synchronisation; everything else waits on output or exit.
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import math
 import os
@@ -675,14 +676,15 @@ def final_rmse(bag: Path, seconds: float = 5.0) -> float:
     return float(np.sqrt(np.mean(error**2)))
 
 
-def quiet_rmse() -> float:
-    """The final q_r RMSE of the same realtime run with nobody else publishing, once per campaign."""
-    if "rmse" not in _QUIET:
-        with recorded(*STAMPS_RUN) as (_, g, bag):
+def quiet_rmse(run: tuple[str, ...] = STAMPS_RUN) -> float:
+    """The final q_r RMSE of the same run with nobody else publishing, once per campaign and graph."""
+    key = " ".join(run)
+    if key not in _QUIET:
+        with recorded(*run) as (_, g, bag):
             if g.finish() != 0:
                 raise RuntimeError(f"the quiet run failed:\n{g.output[-2000:]}")
-            _QUIET["rmse"] = final_rmse(bag)
-    return _QUIET["rmse"]
+            _QUIET[key] = final_rmse(bag)
+    return _QUIET[key]
 
 
 def _stamped_flood(env: dict[str, str], seconds: float, rate: float) -> int:
@@ -779,17 +781,21 @@ def _second_source(env: dict[str, str], topic: str, seconds: float, rate: float)
         return _paced(send, seconds, rate)
 
 
-for _topic, _who in (("joint_states", "a second plant"), ("reference", "a second trajectory")):
+RIG_RUN = ("virtual_robust_adrc", "--duration", str(STAMPS_RUN_S))
+# (case name, graph, the line after which the loop runs)
+SECOND_SOURCE_GRAPHS = (("sim realtime", STAMPS_RUN, "time starts"), ("virtual rig", RIG_RUN, "armed"))
+for (_where, _run, _started), (_topic, _who) in itertools.product(
+        SECOND_SOURCE_GRAPHS, (("joint_states", "a second plant"), ("reference", "a second trajectory"))):
     @case(
         "messages",
-        f"sim realtime: {_who} publishing {_topic} on the loop's time line for 2 s at 1 kHz",
+        f"{_where}: {_who} publishing {_topic} on the loop's time line for 2 s at 1 kHz",
         f"the loop recovers once it stops: q_r RMSE over the final 5 s <= {TRACKING_GOAL * 1e3:g} mrad and "
         f"within 2x of a quiet run; every command finite; exit 0",
     )
-    def _second(topic: str = _topic) -> Outcome:
-        quiet = quiet_rmse()
-        with recorded(*STAMPS_RUN) as (env, g, bag):
-            g.until("time starts")
+    def _second(topic: str = _topic, run: tuple[str, ...] = _run, started: str = _started) -> Outcome:
+        quiet = quiet_rmse(run)
+        with recorded(*run) as (env, g, bag):
+            g.until(started)
             time.sleep(1.0)
             sent = _second_source(env, topic, STAMPS_FLOOD_S, rate=1000.0)
             code = g.finish()

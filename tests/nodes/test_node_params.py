@@ -26,7 +26,7 @@ def test_each_node_declares_its_core_parameter_specs_once():
     names = [s.name for s in CONTROLLER_PARAMS]
     assert len(names) == len(set(names))
     law_names = {s.name for specs in LAW_PARAMS.values() for s in specs} - {"lam"} | {"lambda"}
-    node_only = {"law", "switch_samples", "stale_timeout", "h", "max_gap"}
+    node_only = {"law", "switch_samples", "rejoin_time", "stale_timeout", "h", "max_gap"}
     assert law_names | node_only | {f"model.{s.name}" for s in ARM_PARAMS} == set(names)
     plant = {s.name for s in PLANT_PARAMS}
     assert {s.name for s in ARM_PARAMS} <= plant and {"h", "seed", "mode", "duration"} <= plant
