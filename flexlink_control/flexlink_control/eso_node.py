@@ -19,11 +19,11 @@ Sources: a sample whose hub angle is further from the observer's prediction (x1_
 time line, and rclpy gives no publisher identity): it is refused before its stamp is judged, so it changes
 nothing, and the arm's own samples go on being used. Refusing every sample while there were two
 publishers lost control for as long (after a 2 s second plant the link still rang 4 s later: 5-16 mrad
-q_r RMSE over the final 5 s of 12, against 0.17 quiet). ``GATE_LOCKOUT`` samples refused in a row (the observer itself is off: it
-cannot be the arm that is wrong for so long) restart the observer at the first sample that confirms the
-one before it. An observer with no state (before its first sample, or restarting) has nothing to tell
-two arms apart by: while there is more than one publisher it takes no sample. A second publisher is said
-once, when it is seen.
+q_r RMSE over the final 5 s of 12, against 0.17 quiet). ``GATE_LOCKOUT`` samples refused in a row (the
+observer itself is off: it cannot be the arm that is wrong for so long) restart the observer at the first
+sample that confirms the one before it. An observer with no state (before its first sample, or
+restarting) has nothing to tell two arms apart by: while there is more than one publisher it takes no
+sample. A second publisher is said once, when it is seen.
 
 Bad input: a JointState with wrong names or lengths, non-finite values or a stamp older than the last
 one is rejected (counted, throttled warning; the estimate is unchanged and nothing is published). A
