@@ -36,7 +36,8 @@ trivial nodes: 950 lockstep steps/s, 6 % of realtime deadlines met). This execut
 - while periodic ticks run, serves a service request (a parameter set: 0.2 ms of CPU in a slow hour) only
   when the next deadline is at least ``SERVICE_SLACK`` of a period away, i.e. after the tick's chain of
   callbacks: a request taken later waits in a queue of its own until then, so it never delays a tick (200
-  parameter sets a second cost a realtime run 0.0003-0.0027 of its deadlines, the fault campaign's storm).
+  parameter sets a second cost a realtime run 0.0002-0.0032 of its deadlines in the fault campaign's storm,
+  0-0.0001 with it).
 
 Callback groups are not consulted: one thread runs every callback, so nothing runs concurrently anyway.
 
