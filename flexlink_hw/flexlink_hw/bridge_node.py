@@ -13,6 +13,20 @@ publish, so the 1 kHz loop does not wait for the executor; it takes ``thread_pri
 and ``lock_memory`` (flexlink.rt; a single warning if the machine refuses one). The executor thread
 delivers commands and service requests, stamped with the same monotonic clock.
 
+What the loop thread needs, so that nothing else in the process delays a write past the board watchdog
+(measured on the virtual rig with a busy core: the bridge went 57-95 ms without writing, and a run latched
+"the board watchdog expired", when these were missing):
+
+- the GIL within a fraction of a period after each blocking call of a sample (the board's read and write,
+  the publishes): the node sets Python's switch interval to ``SWITCH_PER_PERIOD * h`` (0.1 ms at 1 kHz;
+  CPython's default is 5 ms, and three hand-offs of 5 ms outlast a 12 ms watchdog);
+- the thread that holds the GIL not preempted by ordinary processes: give the executor thread of the
+  bridge's process a SCHED_FIFO priority below the loop thread's (the shipped rig graph: ``containers:
+  rig: thread_priority: 49``, the loop thread 50). A preempted executor holds the GIL the loop waits for;
+- nothing that can block or take milliseconds in the loop itself: its log lines (a state change: armed,
+  a timeout, a fault) are queued and said by the executor thread (a guard condition), and the ESO in the
+  same process discretizes a gap in closed form (flexlink.control.eso), not with scipy.
+
 Run: the node starts disarmed at 0 V and streams the sensors as soon as the board samples. It starts its
 run when the board samples and the graph is connected (``min_subscribers`` on joint_states, a
 torque_command publisher); joint_states is published
@@ -35,6 +49,7 @@ import json
 import sys
 import threading
 import time
+from collections import deque
 
 from rclpy.node import Node
 from rclpy.task import Future
@@ -97,6 +112,8 @@ RUNTIME = frozenset({"gauge_offset"}) | LIMIT_NAMES
 # s between the graph checks (connection at start, a second torque_command publisher while armed): on the
 # executor, not in the 1 kHz loop, since each one is a call into the middleware
 WATCH_S = 0.1
+# the GIL's switch interval as a fraction of h (module docstring: what the loop thread needs)
+SWITCH_PER_PERIOD = 0.1
 READ_ONLY = tuple(s.name for s in BRIDGE_PARAMS if s.name not in RUNTIME)
 
 
@@ -121,6 +138,12 @@ class BridgeNode(Node):
         self._started = 0.0
         self._last: Frame | None = None
         self._faults = 0
+        # the loop thread's log lines, said by the executor's thread: a log call costs the loop thread
+        # milliseconds on a busy machine (rcutils' output, /rosout), and the line can wait
+        self._notes: deque[tuple[str, str]] = deque()
+        self._say = self.create_guard_condition(self._say_notes)
+        self._switch = sys.getswitchinterval()
+        sys.setswitchinterval(min(self._switch, SWITCH_PER_PERIOD * p["h"]))
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._loop, name="bridge-loop", daemon=True)
         self._thread.start()
@@ -214,6 +237,7 @@ class BridgeNode(Node):
             if final is not None:
                 self._publish(final)  # the last status says 0 V, disarmed
             self.phase = "done"
+            self._say_notes()  # those the executor has not said (the loop has ended: nothing waits now)
             self.get_logger().info("run summary " + json.dumps(summary_values(self.summary())))
             if not self.done.done():
                 self.done.set_result(code)
@@ -256,17 +280,34 @@ class BridgeNode(Node):
         self._last = f
         if last is None:
             return
-        log = self.get_logger()
         if f.fault and not last.fault:
             self._faults += 1
-            log.error(f"fault: {f.fault}; 0 V until reset and re-armed")
+            self._note("error", f"fault: {f.fault}; 0 V until reset and re-armed")
         if f.watchdog_expired and not last.watchdog_expired:
-            log.warning(
-                f"no torque_command for {self.p['command_timeout']:g} s: 0 V, disarmed; re-arm "
-                "when commands resume"
-            )
+            self._note("warning", f"no torque_command for {self.p['command_timeout']:g} s: 0 V, disarmed; "
+                       "re-arm when commands resume")
         if f.armed != last.armed and not (f.fault or f.watchdog_expired):
-            log.info("armed" if f.armed else "disarmed: 0 V")
+            self._note("info", "armed" if f.armed else "disarmed: 0 V")
+
+    def _note(self, level: str, text: str) -> None:
+        """A log line from the loop thread, for the executor's thread to say (:meth:`_say_notes`)."""
+        self._notes.append((level, text))
+        self._say.trigger()
+
+    def _say_notes(self) -> None:
+        log = self.get_logger()
+        while True:
+            try:
+                level, text = self._notes.popleft()
+            except IndexError:  # said (at the loop's end both threads may be saying them)
+                return
+            # one call site per severity: rclpy refuses a site whose severity changes between calls
+            if level == "error":
+                log.error(text)
+            elif level == "warning":
+                log.warning(text)
+            else:
+                log.info(text)
 
     def _close(self) -> None:
         try:
@@ -301,6 +342,7 @@ class BridgeNode(Node):
 
     def destroy_node(self) -> None:
         self.stop()
+        sys.setswitchinterval(self._switch)  # the loop has ended: the process's own again
         super().destroy_node()
 
 

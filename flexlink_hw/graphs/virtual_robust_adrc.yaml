@@ -11,6 +11,11 @@
 # board's watchdog puts 0 V (board_watchdog). --layout processes runs a process per node over DDS; --only
 # splits the graph over two hosts (README "Two hosts").
 plant: hardware_bridge
+# the rig container's executor thread (it runs the control nodes and holds the GIL the bridge's loop thread
+# takes back after each read and write): SCHED_FIFO below the loop thread's 50, so an ordinary process
+# cannot preempt it while the loop waits (flexlink_hw.bridge_node: what the loop thread needs)
+containers:
+  rig: {thread_priority: 49}
 modes: [realtime]
 nodes:
   - {name: hardware_bridge, package: flexlink_hw, executable: hardware_bridge, container: rig}

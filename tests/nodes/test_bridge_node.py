@@ -286,3 +286,63 @@ def test_a_signal_stops_the_bridge_with_a_last_status_at_zero_volts(ros, sig):
     last = ros.wait_for(lambda: (m := status.snapshot()[-1]) and not m.armed and m, what="the final status")
     assert last.voltage_applied == 0.0
     assert "run summary" in "".join(proc.lines)
+
+
+class _Said:
+    """A logger that notes which thread said each line and passes it on (a call site per severity, as
+    rclpy requires)."""
+
+    def __init__(self, logger) -> None:
+        self._logger = logger
+        self.lines: list[tuple[str, str]] = []
+
+    def _note(self, text: str) -> None:
+        self.lines.append((threading.current_thread().name, text))
+
+    def info(self, text: str, **kwargs) -> None:
+        self._note(text)
+        self._logger.info(text, **kwargs)
+
+    def warning(self, text: str, **kwargs) -> None:
+        self._note(text)
+        self._logger.warning(text, **kwargs)
+
+    def error(self, text: str, **kwargs) -> None:
+        self._note(text)
+        self._logger.error(text, **kwargs)
+
+
+def test_the_loop_thread_says_nothing_itself_and_takes_the_gil_back_within_a_tenth_of_a_period(ros):
+    """What the loop thread needs (flexlink_hw.bridge_node): its state changes (armed, a command timeout,
+    a fault) are said by the executor's thread, and the switch interval is at most h / 10 while the bridge
+    runs (the process's own again once it is destroyed)."""
+    import sys
+
+    before = sys.getswitchinterval()
+    status = ros.recorder(BridgeStatus, "hardware_bridge/status")
+    node = ros.make(BridgeNode, min_subscribers=0, command_timeout=TIMEOUT)
+    said = _Said(node.get_logger())
+    node.get_logger = lambda: said
+    ros.add(node)
+    assert sys.getswitchinterval() <= 0.1 * H
+    cmd = Commander(ros, tau=0.01)
+    ros.wait_for(lambda: status.snapshot() and status.snapshot()[-1].command_age < TIMEOUT,
+                 what="fresh commands")
+    assert arm(ros).success
+    wait_status(ros, status, lambda m: m.voltage_applied > 0, "a positive output")
+    cmd.stop()
+    n = len(status)
+    wait_status(ros, status, lambda m: m.watchdog_expired, "the command timeout", n)
+    cmd.resume()
+    ros.wait_for(lambda: status.snapshot()[-1].command_age < TIMEOUT, what="fresh commands again")
+    assert arm(ros).success
+    cmd.tau = math.nan
+    wait_status(ros, status, lambda m: m.fault, "the fault", n)
+    lines = ros.wait_for(lambda: [x for x in said.lines if x[1].startswith("fault:")] and said.lines,
+                         what="the fault said")
+    changes = [(who, text) for who, text in lines if text == "armed" or text.startswith(("no torque_command",
+                                                                                        "fault:"))]
+    assert [text.split(" ")[0] for _, text in changes] == ["armed", "no", "armed", "fault:"], lines
+    assert {who for who, _ in changes} == {"spin-hardware_bridge"}, changes
+    ros.remove(node)
+    assert sys.getswitchinterval() == before

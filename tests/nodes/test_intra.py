@@ -8,6 +8,7 @@ thread of its own where a publish from another thread must wake it.
 
 from __future__ import annotations
 
+import sys
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -269,3 +270,42 @@ def test_dds_numbers_a_writers_samples_from_one_and_stamps_them_inside_the_publi
     assert [i["publication_sequence_number"] for i in infos] == [1, 2, 3, 4, 5]
     assert all(s <= i["source_timestamp"] <= e for i, (s, e) in zip(infos, calls, strict=True))
     assert np.all(np.diff([i["source_timestamp"] for i in infos]) > 0)
+
+
+def test_a_publisher_on_another_thread_races_no_echo_check(world):
+    """The bridge's loop thread publishes joint_states while the executor's thread drops the DDS copies
+    of what it handed over (a recorder outside matched): every message is delivered once, and the check
+    never sees the list of copies change under it (it did: "deque mutated during iteration" ended a rig
+    container). Thread switches every microsecond make the interleaving likely."""
+    a = world.node("a")
+    pub = a.create_publisher(Float64, "x", CONTROL_QOS)
+    local: list = []
+    sub = a.create_subscription(Float64, "x", local.append, reliable(5000))
+    world.local.add_node(a)
+    outside: list = []
+    world.far.create_subscription(Float64, "x", outside.append, reliable(5000))
+    world.spin_until(lambda: pub.get_subscription_count() == 2, "the outside subscriber matched")
+    n = 3000
+    echoes = world.local.intra.local(sub).echoes
+
+    def publish() -> None:
+        deadline = time.monotonic() + TIMEOUT_S
+        for k in range(n):
+            while len(echoes) >= 32:  # the copies to drop stay within the 64 the check keeps
+                if time.monotonic() > deadline:
+                    return  # the executor stopped taking them: the test fails on the count
+                time.sleep(1e-4)
+            pub.publish(float64(float(k)))
+
+    publisher = threading.Thread(target=publish, daemon=True)
+    interval = sys.getswitchinterval()
+    sys.setswitchinterval(1e-6)
+    try:
+        publisher.start()
+        world.spin_until(lambda: not publisher.is_alive() and len(local) >= n, "the local deliveries")
+        world.spin_until(lambda: len(outside) == n, "the DDS copies")
+    finally:
+        sys.setswitchinterval(interval)
+        publisher.join(TIMEOUT_S)
+    world.local.spin_once(0.05)
+    assert [m.data for m in local] == [float(k) for k in range(n)]

@@ -24,7 +24,8 @@ from flexlink.ros.qos import CONTROL_QOS
 from flexlink_hw.bridge_node import BRIDGE_PARAMS
 from flexlink_msgs.msg import BridgeStatus, Reference
 
-GRAPH = yaml.safe_load(resolve_graph("virtual_robust_adrc").read_text())["parameters"]
+SHIPPED = yaml.safe_load(resolve_graph("virtual_robust_adrc").read_text())
+GRAPH = SHIPPED["parameters"]
 BRIDGE = {s.name: s.default for s in BRIDGE_PARAMS} | GRAPH["hardware_bridge"]["ros__parameters"]
 H = BRIDGE["h"]  # board period [s]
 PERIOD = BRIDGE["publish_every"] * H  # control period of the graph [s]
@@ -34,6 +35,9 @@ TIMEOUT = BRIDGE["command_timeout"]
 def test_the_shipped_virtual_rig_runs_at_1_khz_with_the_documented_timeout():
     assert PERIOD == H == 1e-3 and TIMEOUT == 0.01
     assert GRAPH["eso"]["ros__parameters"]["h"] == PERIOD
+    # the executor thread that holds the GIL the loop thread waits for runs just below it
+    # (flexlink_hw.bridge_node: what the loop thread needs)
+    assert SHIPPED["containers"]["rig"]["thread_priority"] == BRIDGE["thread_priority"] - 1 == 49
 
 
 def test_the_virtual_rig_tracks_the_default_move_in_real_time(ros_env, tmp_path):

@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
+from scipy.linalg import expm
 
 from flexlink.control.eso import ESO, ESO_PARAMS, continuous_eso_rhs
 from flexlink.errors import ControlError, ParameterError
@@ -16,6 +17,21 @@ def miklosovic_gains(omega0: float, h: float) -> np.ndarray:
     """Closed-form current-ESO gains of Miklosovic, Radke & Gao (ACC 2006) for a third-order ESO."""
     beta = math.exp(-omega0 * h)
     return np.array([1 - beta**3, 1.5 * (1 - beta) ** 2 * (1 + beta) / h, (1 - beta) ** 3 / h**2])
+
+
+def van_loan_ackermann(omega0: float, b0: float, h: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Phi, Gamma and Lc derived numerically, independently of the closed form in flexlink.control.eso:
+    Phi, Gamma from one expm of [[A, B], [0, 0]] h (Van Loan), Lc by Ackermann's formula placing the
+    prediction-observer pair (Phi, C Phi) at (z - exp(-omega0 h))^3."""
+    m = np.zeros((4, 4))
+    m[0, 1] = m[1, 2] = 1.0
+    m[1, 3] = b0
+    e = expm(m * h)
+    phi, gamma = e[:3, :3], e[:3, 3]
+    hrow = np.array([1.0, 0.0, 0.0]) @ phi
+    obs = np.vstack([hrow, hrow @ phi, hrow @ phi @ phi])
+    shifted = phi - math.exp(-omega0 * h) * np.eye(3)
+    return phi, gamma, shifted @ shifted @ shifted @ np.linalg.solve(obs, np.array([0.0, 0.0, 1.0]))
 
 
 def update_map(eso: ESO) -> np.ndarray:
@@ -180,12 +196,19 @@ def test_continuous_rhs_is_eq15_with_linear_gains():
     np.testing.assert_allclose(dz, [0.2 - 30 * e1, -0.3 - 300 * e1 + 0.5, -1000 * e1])
 
 
-def test_a_gap_is_one_long_sample_and_stays_stable_where_the_one_period_gain_diverges():
-    from flexlink.control.eso import _discretize
+def test_the_closed_form_is_van_loans_zoh_and_ackermanns_gain():
+    cases = ((250.0, 0.3, 1e-3), (100.0, 434.74, 1e-3), (50.0, 2.0, 1e-2), (100.0, 434.74, 0.05))
+    for omega0, b0, h in cases:
+        phi, gamma, lc = ESO(omega0, b0, h).discrete_model()
+        want = van_loan_ackermann(omega0, b0, h)
+        for got, ref in zip((phi, gamma, lc), want, strict=True):
+            np.testing.assert_allclose(got, ref, rtol=1e-9, atol=1e-12)
 
+
+def test_a_gap_is_one_long_sample_and_stays_stable_where_the_one_period_gain_diverges():
     omega0, b0, h = 250.0, 47.0, 1e-3
     for n in (2, 10, 50):
-        phi, gamma, lc = _discretize(omega0, b0, n * h)
+        phi, gamma, lc = van_loan_ackermann(omega0, b0, n * h)
         # error dynamics of the gap update: triple pole at exp(-omega0 n h)
         a_gap = (np.eye(3) - np.outer(lc, [1.0, 0.0, 0.0])) @ phi
         assert np.allclose(np.linalg.eigvals(a_gap), math.exp(-omega0 * n * h), atol=2e-3)
@@ -193,7 +216,7 @@ def test_a_gap_is_one_long_sample_and_stays_stable_where_the_one_period_gain_div
         z = eso.update(0.02, 0.1, periods=n)
         zbar = phi @ np.zeros(3) + gamma * 0.1
         assert z == pytest.approx(tuple(zbar + lc * (0.02 - zbar[0])), rel=1e-12, abs=1e-15)
-    phi1, _, lc1 = _discretize(omega0, b0, h)
+    phi1, _, lc1 = van_loan_ackermann(omega0, b0, h)
     one = (np.eye(3) - np.outer(lc1, [1.0, 0.0, 0.0])) @ np.linalg.matrix_power(phi1, 50)
     assert max(abs(np.linalg.eigvals(one))) > 10  # predicting 50 periods, correcting with one period's gain
     with pytest.raises(ControlError, match="periods must be an integer >= 1"):

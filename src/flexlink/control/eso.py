@@ -12,7 +12,6 @@ import math
 from collections.abc import Sequence
 
 import numpy as np
-import scipy.linalg
 
 from flexlink.control.presets import DEFAULT
 from flexlink.errors import ControlError
@@ -43,32 +42,23 @@ def continuous_eso_rhs(z: Sequence[float], y: float, u: float, omega0: float, b0
     ])
 
 
-def _discretize(omega0: float, b0: float, h: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Phi, Gamma of the zero-order-hold extended plant and the current-observer gain Lc.
+def _discretize(omega0: float, b0: float, h: float) -> tuple[float, float, float, float, float, float, float]:
+    """(p01, p02, g0, g1, l0, l1, l2): the entries of Phi and Gamma of the zero-order-hold extended plant
+    that are not 0 or 1 (Phi[1, 2] = Phi[0, 1]), and the current-observer gain Lc, for the period ``h``.
 
-    Phi = expm(A h), Gamma = int_0^h expm(A s) ds B (Van Loan: one expm of [[A, B], [0, 0]] h), with
-    A the chain of integrators and B = [0, b0, 0]. The estimation error obeys
-    e_k+1 = (I - Lc C) Phi e_k = (Phi - Lc (C Phi)) e_k, a prediction-observer problem for the pair
-    (Phi, H = C Phi); Ackermann's formula places its characteristic polynomial at (z - beta)^3 with
-    beta = exp(-omega0 h), the exact image of the continuous triple pole -omega0:
-    Lc = alpha_e(Phi) [H; H Phi; H Phi^2]^-1 [0, 0, 1]^T, alpha_e(z) = (z - beta)^3.
-    This reproduces the closed form of Miklosovic, Radke & Gao, "Discrete implementation and
-    generalization of the extended state observer", ACC 2006:
-    Lc = [1 - beta^3, 3 (1 - beta)^2 (1 + beta) / (2 h), (1 - beta)^3 / h^2].
+    A is the chain of integrators (nilpotent, A^3 = 0), so Phi = expm(A h) = I + A h + A^2 h^2/2, i.e.
+    p01 = h, p02 = h^2/2, and Gamma = int_0^h expm(A s) ds B = [b0 h^2/2, b0 h, 0] with B = [0, b0, 0].
+    The estimation error obeys e_k+1 = (I - Lc C) Phi e_k, a prediction-observer problem for the pair
+    (Phi, H = C Phi); Ackermann's formula with the characteristic polynomial (z - beta)^3, beta =
+    exp(-omega0 h) (the exact image of the continuous triple pole -omega0), gives the closed form of
+    Miklosovic, Radke & Gao, "Discrete implementation and generalization of the extended state observer",
+    ACC 2006: Lc = [1 - beta^3, 3 (1 - beta)^2 (1 + beta) / (2 h), (1 - beta)^3 / h^2].
+    tests/unit/test_eso.py derives Phi, Gamma (Van Loan's expm) and Lc (Ackermann) numerically and
+    compares. A closed form, not expm: a gap of a new length is discretized inside the loop's sample.
     """
-    m = np.zeros((4, 4))
-    m[0, 1] = m[1, 2] = 1.0
-    m[1, 3] = b0
-    e = scipy.linalg.expm(m * h)
-    phi, gamma = e[:3, :3], e[:3, 3]
-    c = np.array([1.0, 0.0, 0.0])
-    hrow = c @ phi
-    obs = np.vstack([hrow, hrow @ phi, hrow @ phi @ phi])
     beta = math.exp(-omega0 * h)
-    eye = np.eye(3)
-    alpha_e = (phi - beta * eye) @ (phi - beta * eye) @ (phi - beta * eye)
-    lc = alpha_e @ np.linalg.solve(obs, np.array([0.0, 0.0, 1.0]))
-    return phi, gamma, lc
+    return (h, 0.5 * h * h, 0.5 * b0 * h * h, b0 * h,
+            1.0 - beta**3, 1.5 * (1.0 - beta) ** 2 * (1.0 + beta) / h, (1.0 - beta) ** 3 / (h * h))
 
 
 class ESO:
@@ -85,8 +75,7 @@ class ESO:
     hub angle [rad] (start at the measured angle to avoid a startup transient).
     """
 
-    __slots__ = ("_omega0", "_b0", "_h", "_phi", "_gamma", "_lc", "_gaps",
-                 "_p01", "_p02", "_p12", "_g0", "_g1", "_l0", "_l1", "_l2", "_x1", "_x2", "_x3")
+    __slots__ = ("_omega0", "_b0", "_h", "_one", "_gaps", "_x1", "_x2", "_x3")
 
     def __init__(self, omega0: float, b0: float, h: float, x1: float = 0.0) -> None:
         self._h = float(_SPEC["h"].check(h))
@@ -94,13 +83,9 @@ class ESO:
         self.reset(x1)
 
     def _set_gains(self, omega0: float, b0: float) -> None:
-        phi, gamma, lc = _discretize(omega0, b0, self._h)
         self._omega0, self._b0 = omega0, b0
-        self._phi, self._gamma, self._lc = phi, gamma, lc
-        self._gaps: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}  # periods -> gap discretisation
-        self._p01, self._p02, self._p12 = float(phi[0, 1]), float(phi[0, 2]), float(phi[1, 2])
-        self._g0, self._g1 = float(gamma[0]), float(gamma[1])
-        self._l0, self._l1, self._l2 = (float(v) for v in lc)
+        self._one = _discretize(omega0, b0, self._h)
+        self._gaps: dict[int, tuple[float, ...]] = {}  # periods -> the gap's discretisation
 
     def update(self, y: float, u_prev: float, periods: int = 1) -> tuple[float, float, float]:
         """Advance to the new measurement ``y`` = q_r(t_k) [rad], ``periods`` sample periods after the
@@ -119,29 +104,25 @@ class ESO:
         if not ok:
             raise ControlError(f"ESO.update: y and u_prev must be finite numbers, got y={y!r}, "
                                f"u_prev={u_prev!r}")
-        if periods != 1:
-            return self._update_gap(y, u_prev, periods)
+        p01, p02, g0, g1, l0, l1, l2 = self._one if periods == 1 else self._gap(periods)
         x2, x3 = self._x2, self._x3
-        p1 = self._x1 + self._p01 * x2 + self._p02 * x3 + self._g0 * u_prev
-        p2 = x2 + self._p12 * x3 + self._g1 * u_prev
+        p1 = self._x1 + p01 * x2 + p02 * x3 + g0 * u_prev
+        p2 = x2 + p01 * x3 + g1 * u_prev
         r = y - p1
-        self._x1 = x1 = p1 + self._l0 * r
-        self._x2 = x2 = p2 + self._l1 * r
-        self._x3 = x3 = x3 + self._l2 * r
+        self._x1 = x1 = p1 + l0 * r
+        self._x2 = x2 = p2 + l1 * r
+        self._x3 = x3 = x3 + l2 * r
         return x1, x2, x3
 
-    def _update_gap(self, y: float, u_prev: float, periods: int) -> tuple[float, float, float]:
+    def _gap(self, periods: int) -> tuple[float, ...]:
         if not (isinstance(periods, int) and periods >= 1):
             raise ControlError(f"ESO.update: periods must be an integer >= 1, got {periods!r}")
-        if periods not in self._gaps:
+        gains = self._gaps.get(periods)
+        if gains is None:
             if len(self._gaps) > 64:  # gaps of many lengths: keep the cache bounded
                 self._gaps.clear()
-            self._gaps[periods] = _discretize(self._omega0, self._b0, periods * self._h)
-        phi, gamma, lc = self._gaps[periods]
-        zbar = phi @ np.array([self._x1, self._x2, self._x3]) + gamma * u_prev
-        z = zbar + lc * (y - zbar[0])
-        self._x1, self._x2, self._x3 = (float(v) for v in z)
-        return self._x1, self._x2, self._x3
+            gains = self._gaps[periods] = _discretize(self._omega0, self._b0, periods * self._h)
+        return gains
 
     def retune(self, omega0: float | None = None, b0: float | None = None) -> None:
         """Change omega0 and/or b0, keeping the state (bumpless). Invalid values raise ParameterError and
@@ -183,8 +164,10 @@ class ESO:
     @property
     def gains(self) -> tuple[float, float, float]:
         """Current-observer gain Lc (dimensionless, 1/s, 1/s^2)."""
-        return self._l0, self._l1, self._l2
+        return self._one[4:]
 
     def discrete_model(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Copies of (Phi, Gamma, Lc): the ZOH extended plant and the observer gain (shapes 3x3, 3, 3)."""
-        return self._phi.copy(), self._gamma.copy(), self._lc.copy()
+        """(Phi, Gamma, Lc): the ZOH extended plant and the observer gain (shapes 3x3, 3, 3), new arrays."""
+        p01, p02, g0, g1 = self._one[:4]
+        phi = np.array([[1.0, p01, p02], [0.0, 1.0, p01], [0.0, 0.0, 1.0]])
+        return phi, np.array([g0, g1, 0.0]), np.array(self.gains)

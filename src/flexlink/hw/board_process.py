@@ -14,7 +14,8 @@ reader late by m periods finds m + 1 samples queued and takes the newest (``miss
 skipped ones kept): the card's contract.
 
 The link closed: the board goes on with its output held until the watchdog expires (or at once if the
-output is 0 V), prints one line saying how long after the last write 0 V came (board time) and exits 0.
+output is 0 V), prints one line saying how long after the last write 0 V came (board time) and the longest
+the bridge went without writing while the output was on (how near it came to the watchdog), and exits 0.
 It ignores SIGINT (a terminal's Ctrl-C reaches its process group; a card never sees it: the bridge's
 stop writes 0 V and closes the link) and ends on SIGTERM or SIGHUP at 0 V. Its last line also says the CPU
 time it took (what the emulation costs the machine; a card costs the host nothing).
@@ -198,23 +199,27 @@ def serve(sock: socket.socket, config: dict[str, Any]) -> str:
     sock.send(READY)
     t0 = time.monotonic()
     idle = 0  # periods (samples offered, while linked) without a write
+    longest = 0  # the most idle periods with the output on: how near the bridge came to the watchdog
     zeroed: int | None = None  # idle when the watchdog put 0 V (since the last write)
     try:
         while True:
             due = t0 + (board.index + 1) * h
             while True:  # the writes queued, then those that come before the deadline
                 for volts in link.writes():
+                    if board.volts != 0.0:
+                        longest = max(longest, idle)
                     board.write(volts)
                     idle, zeroed = 0, None
                 if not link.open or time.monotonic() >= due:
                     break
                 link.wait(due)
             if not link.open:
+                waited = f"the longest wait for a write with the output on: {longest} of {expiry} periods"
                 if board.volts == 0.0:
                     if zeroed is None:
-                        return "virtual board: the link closed at 0 V"
+                        return f"virtual board: the link closed at 0 V; {waited}"
                     return (f"virtual board: the link closed; the board watchdog put 0 V "
-                            f"{zeroed * h * 1e3:.1f} ms after the last write")
+                            f"{zeroed * h * 1e3:.1f} ms after the last write; {waited}")
                 time.sleep(max(0.0, due - time.monotonic()))
             late = max(0, int((time.monotonic() - t0) / h) - board.index - 1) if link.open else 0
             expired = False

@@ -47,6 +47,7 @@ from rclpy.subscription import Subscription
 from flexlink.errors import FlexlinkError
 
 _UNSET = Duration()  # rclpy's "default" deadline, lifespan and lease: 0 ns
+_OPEN = 2**63  # the end [ns] of a publish still in progress
 
 
 class SharedMessageModified(FlexlinkError):
@@ -78,8 +79,10 @@ class LocalSubscription:
     node: Node
     newest: bool
     queue: deque
-    # (publisher, sequence number, publish start, end [ns]) of local messages also written to DDS
+    # [publisher, sequence number, publish start, end [ns]] of local messages also written to DDS; the
+    # lock because a publisher's thread (the bridge's loop) appends while the executor's thread rebuilds
     echoes: deque = field(default_factory=lambda: deque(maxlen=64))
+    echoes_lock: threading.Lock = field(default_factory=threading.Lock)
 
 
 @dataclass(eq=False)
@@ -151,13 +154,14 @@ class IntraProcess:
             subs = lp.subs
             external = count() - len(subs)
             if external > 0 or transient:
-                start = time.time_ns()
-                write(msg)
-                lp.writes += 1
-                if subs:
-                    echo = (pub, lp.writes, start, time.time_ns())
-                    for ls in subs:
+                # the copy is known before the write: the executor's thread may take it before write returns
+                echo = [pub, lp.writes + 1, time.time_ns(), _OPEN]
+                for ls in subs:
+                    with ls.echoes_lock:
                         ls.echoes.append(echo)
+                write(msg)
+                echo[3] = time.time_ns()
+                lp.writes += 1
             if subs:
                 for ls in subs:
                     ls.queue.append(msg)
@@ -175,13 +179,15 @@ class IntraProcess:
         if not echoes:
             return False
         seq, src = info["publication_sequence_number"], info["source_timestamp"]
-        for i, (pub, n, start, end) in enumerate(echoes):
-            if n == seq and start <= src <= end:
-                # DDS delivers one writer's samples in order: its older copies were lost in the reader's queue
-                kept = [e for j, e in enumerate(echoes) if j > i or e[0] is not pub]
-                echoes.clear()
-                echoes.extend(kept)
-                return True
+        with ls.echoes_lock:
+            for i, (pub, n, start, end) in enumerate(echoes):
+                if n == seq and start <= src <= end:
+                    # DDS delivers one writer's samples in order: its older copies were lost in the reader's
+                    # queue
+                    kept = [e for j, e in enumerate(echoes) if j > i or e[0] is not pub]
+                    echoes.clear()
+                    echoes.extend(kept)
+                    return True
         return False
 
     def dispatch(self, call: Callable[..., Any], limit: int) -> None:
