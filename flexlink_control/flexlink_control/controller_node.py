@@ -218,7 +218,9 @@ class ControllerNode(Node):
 
     def _accept(self, name: str, stamp, convert, msg) -> None:
         """Take one input sample if it is well-formed and its stamp fits the node's time line (the states'
-        stamps: flexlink.timeline; an estimate or reference stamped beyond the next state answers none)."""
+        stamps: flexlink.timeline; an estimate or reference stamped beyond the next state answers none, one
+        stamped before the one held would hide it: a foreign one arriving late left a lockstep sample
+        unanswered for good; one stamped like it is a re-send, ignored)."""
         ns = to_ns(stamp)
         try:
             value = convert(msg)
@@ -226,17 +228,24 @@ class ControllerNode(Node):
             self._refusals.refuse(f"{name}: {err}")
             return
         if name != "joint_states":
+            held = self._inputs[name]
             if self._line.ahead(ns):
                 self._refusals.refuse(f"{name} stamped {ns * 1e-9:.6f} s, beyond the newest state "
                                       f"({self._line.last_ns * 1e-9:.6f} s) by more than max_gap")
-                return
-            self._inputs[name] = (ns, value)
-            self._step(False)
+            elif held is not None and ns < held[0]:
+                self._refusals.refuse(f"{name} stamped {ns * 1e-9:.6f} s, before the one held "
+                                      f"({held[0] * 1e-9:.6f} s): out of order")
+            elif held is None or ns > held[0]:
+                self._inputs[name] = (ns, value)
+                self._step(False)
             return
         offer = self._line.offer(ns, (ns, value))
         for reason in offer.refused:
             self._refusals.refuse(f"{name}: {reason}")
         for entry in offer.use:
+            last = self._inputs[name]
+            if last is not None and entry[0] < last[0]:  # the line restarted behind (a restarted plant):
+                self._inputs["estimate"] = self._inputs["reference"] = None  # theirs restart with it
             self._inputs[name] = entry
             self._step(True)
 

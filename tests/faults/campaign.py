@@ -31,6 +31,7 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # tests/: the shared helpers
 from graphrun import Run, bridge_statuses  # noqa: E402
@@ -651,6 +652,44 @@ def _rig_hostile() -> Outcome:
         )
 
 
+FLOOD_RATE = 1000.0  # Hz: the flood whose cost is judged (issue 14's goal: one foreign publisher at 1 kHz)
+FLOOD_COST = 0.005  # of the deadlines, against the quiet run of the same pair
+
+
+def _hit_rate(flood: str | None) -> float:
+    """Deadline hit rate of a recorded realtime run (HOSTILE_RUN_S), flooded on ``flood`` with its garbage
+    at FLOOD_RATE from time start to 1 s before the end (None: nobody else publishes)."""
+    with recorded("sim_robust_adrc", "--mode", "realtime", "--duration", str(HOSTILE_RUN_S)) as (env, g, _):
+        g.until("time starts")
+        if flood is not None:
+            _hostile(env, flood, HOSTILE[flood][0](), seconds=HOSTILE_RUN_S - 1.0, rate=FLOOD_RATE)
+        if g.finish() != 0:
+            raise RuntimeError(f"the {flood or 'quiet'} run failed:\n{g.output[-2000:]}")
+        s = g.run.summary("plant")
+        return 1.0 - s["deadline_misses"] / s["steps"]
+
+
+@case(
+    "messages",
+    f"sim realtime: the cost of a flood: each input flooded with its garbage at {FLOOD_RATE:g} Hz for the "
+    "whole run, each run paired with a quiet one",
+    f"the loop loses <= {FLOOD_COST:g} of its deadlines against the quiet run of its pair",
+    injected=len(HOSTILE),
+)
+def _flood_cost() -> Outcome:
+    costs, rates = {}, {}
+    for topic in HOSTILE:
+        quiet, flooded = _hit_rate(None), _hit_rate(topic)  # alternated: the pair shares the hour
+        costs[topic], rates[topic] = quiet - flooded, (quiet, flooded)
+    worst = max(costs.values())
+    return Outcome(
+        "; ".join(f"{t}: hit {rates[t][1]:.4f} vs quiet {rates[t][0]:.4f} (cost {costs[t]:+.4f})"
+                  for t in HOSTILE),
+        worst <= FLOOD_COST,
+        {"cost": costs, "hit_rates": rates},
+    )
+
+
 # --- hostile stamps ---------------------------------------------------------------------------------------
 STAMPS_RUN_S = 12.0  # the move ends at 5 s; tracking is judged over the final 5 s (settled at the target)
 STAMPS_FLOOD_S = 2.0
@@ -751,24 +790,31 @@ def _hostile_stamps() -> Outcome:
         )
 
 
+def _second_message(topic: str) -> tuple[type, Callable[[], Any]]:
+    """(type, a new message): a second plant's joint_states (an arm at rest 0.3 rad off) or a second
+    trajectory's reference (another target), unstamped."""
+    from sensor_msgs.msg import JointState
+
+    from flexlink.ros.convert import joint_names
+    from flexlink_msgs.msg import Reference
+
+    names = joint_names(2)
+    return {
+        "joint_states": (JointState, lambda: JointState(name=list(names), position=[0.3, 0.0, 0.0],
+                                                        velocity=[0.0] * 3, effort=[0.0] * 3)),
+        "reference": (Reference, lambda: Reference(position=-0.3, velocity=0.0, acceleration=0.0)),
+    }[topic]
+
+
 def _second_source(env: dict[str, str], topic: str, seconds: float, rate: float) -> int:
     """A second plant (joint_states of an arm at rest 0.3 rad off) or a second trajectory (references to
     another target), stamped on the loop's time line (the wall clock, as realtime samples are): what a
     second graph started on the same domain sends. Neither stamp nor content tells it from the graph's own
     (rclpy 7.1 gives no publisher identity), so it disturbs the loop while it lasts; judged is the
     recovery."""
-    from sensor_msgs.msg import JointState
-
-    from flexlink.ros.convert import joint_names
     from flexlink.ros.qos import CONTROL_QOS
-    from flexlink_msgs.msg import Reference
 
-    names = joint_names(2)
-    kind, make = {
-        "joint_states": (JointState, lambda: JointState(name=list(names), position=[0.3, 0.0, 0.0],
-                                                        velocity=[0.0] * 3, effort=[0.0] * 3)),
-        "reference": (Reference, lambda: Reference(position=-0.3, velocity=0.0, acceleration=0.0)),
-    }[topic]
+    kind, make = _second_message(topic)
     with foreign_node(env, "second_source") as node:
         pub = node.create_publisher(kind, topic, CONTROL_QOS)
         matched(pub)
@@ -779,6 +825,95 @@ def _second_source(env: dict[str, str], topic: str, seconds: float, rate: float)
             pub.publish(msg)
 
         return _paced(send, seconds, rate)
+
+
+LOCKSTEP_WINDOW_S = (4.0, 6.0)  # simulated s: the second source's samples (the move runs 3 to 8 s)
+
+
+def lockstep_graph_waiting_for_one_more(tmp: Path) -> Path:
+    """The shipped sim graph whose plant waits for one joint_states subscriber more (the second source's,
+    which answers the plant's samples): in lockstep the run takes a second or two of wall time and would
+    otherwise be over before a new participant is discovered."""
+    import yaml
+
+    from flexlink.ros.launcher import resolve_graph
+
+    graph = yaml.safe_load(resolve_graph("sim_robust_adrc").read_text())
+    graph["parameters"]["plant"]["ros__parameters"]["min_subscribers"] += 1
+    path = tmp / "sim_robust_adrc_plus_one.yaml"
+    path.write_text(yaml.safe_dump(graph))
+    return path
+
+
+@contextmanager
+def second_source_lockstep(env: dict[str, str], topic: str) -> Iterator[list[int]]:
+    """The second source in lockstep, spun on a thread of its own while the block runs: one sample for each
+    of the plant's joint_states whose stamp (the simulated time) is in LOCKSTEP_WINDOW_S, stamped with it
+    (the loop's time line, /clock), sent as it arrives. Yields [samples sent]."""
+    from rclpy.executors import SingleThreadedExecutor
+    from sensor_msgs.msg import JointState
+
+    from flexlink.ros.qos import CONTROL_QOS
+
+    kind, make = _second_message(topic)
+    sent, newest, pubs = [0], [-1], []
+    with foreign_node(env, "second_source") as node:
+
+        def answer(state: JointState) -> None:
+            ns = state.header.stamp.sec * 10**9 + state.header.stamp.nanosec
+            if ns <= newest[0]:  # our own joint_states, or an old one
+                return
+            newest[0] = ns
+            if not pubs:  # a second source that appears once the loop runs, as in realtime (an ESO with
+                pubs.append(node.create_publisher(kind, topic, CONTROL_QOS))  # no state refuses two)
+            if LOCKSTEP_WINDOW_S[0] <= ns * 1e-9 < LOCKSTEP_WINDOW_S[1] and pubs[0].get_subscription_count():
+                msg = make()
+                msg.header.stamp = state.header.stamp
+                pubs[0].publish(msg)
+                sent[0] += 1
+
+        node.create_subscription(JointState, "joint_states", answer, CONTROL_QOS)
+        executor = SingleThreadedExecutor(context=node.context)
+        executor.add_node(node)
+        spinning = threading.Thread(target=executor.spin, daemon=True)
+        spinning.start()
+        try:
+            yield sent
+        finally:
+            executor.shutdown()
+            spinning.join(timeout=10.0)
+
+
+@case(
+    "messages",
+    f"sim lockstep: a second plant and a second trajectory answering the plant's samples from "
+    f"{LOCKSTEP_WINDOW_S[0]:g} to {LOCKSTEP_WINDOW_S[1]:g} s, stamped with them",
+    f"the loop recovers once they stop: q_r RMSE over the final 5 s <= {TRACKING_GOAL * 1e3:g} mrad and "
+    "within 2x of a quiet run; every command finite; exit 0",
+    injected=2,
+)
+def _second_lockstep() -> Outcome:
+    with tempfile.TemporaryDirectory() as tmp:
+        graph = str(lockstep_graph_waiting_for_one_more(Path(tmp)))
+        quiet = quiet_rmse(("sim_robust_adrc", "--duration", str(STAMPS_RUN_S)))
+        parts, ok = [], True
+        for topic in ("joint_states", "reference"):
+            with domain() as env, second_source_lockstep(env, topic) as sent_box, \
+                    tempfile.TemporaryDirectory() as tmp_bag:
+                bag = Path(tmp_bag) / "bag"
+                g = Graph(env, graph, "--duration", str(STAMPS_RUN_S), "--record", str(bag))
+                try:
+                    code = g.finish()  # time starts once the second source listens (min_subscribers + 1)
+                finally:
+                    kill_domain(env["ROS_DOMAIN_ID"])
+                sent = sent_box[0]
+                rmse = final_rmse(bag) if code == 0 else math.nan
+                finite = finite_bounded(torques(bag), 10.0)
+            ok = ok and code == 0 and finite and sent > 0 and rmse <= TRACKING_GOAL and rmse <= 2.0 * quiet
+            parts.append(f"{topic}: {sent} sent, exit {code}, q_r RMSE over the final 5 s {rmse * 1e3:.3f} "
+                         f"mrad, commands finite: {finite}")
+    return Outcome("; ".join(parts) + f" (quiet run {quiet * 1e3:.3f} mrad)", ok,
+                   {"quiet_rmse_mrad": quiet * 1e3})
 
 
 RIG_RUN = ("virtual_robust_adrc", "--duration", str(STAMPS_RUN_S))

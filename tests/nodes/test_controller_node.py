@@ -240,3 +240,27 @@ def test_one_state_stamped_an_hour_ahead_costs_no_command_after_it(ctl):
     assert [to_ns(s.header.stamp) for s in answered] == [k * MS for k in range(2, 6)]
     assert all(s.tau == expected.tau and not s.stale for s in answered)
     assert node.rejected >= 2 and node.stale_count == 0  # the state and its reference, nothing stale
+
+
+def test_a_reference_stamped_before_the_one_held_is_refused_and_every_sample_is_answered(ctl):
+    """A second trajectory's reference that arrives late (stamped before the one the controller holds) used
+    to replace it: the sample's inputs then never had one stamp, and a lockstep plant waited for its
+    command for good (the fault campaign's second trajectory in lockstep)."""
+    node, io = ctl
+    expected = make_law("robust_adrc", kf=0.0).compute(REF, EST)
+    io.send(1 * MS)
+    assert io.status_number(1).tau == expected.tau
+    io.send(2 * MS, est=None)  # the state and reference of t = 2 ms ...
+    # taken (newest-only inputs: queued together, the late one would supersede it unseen)
+    io.ros.wait_for(lambda: (node._inputs["reference"] or (0,))[0] == 2 * MS, what="reference 2 taken")
+    io.send(1 * MS, est=None, js=False, clock=False, ref=RefSample(-0.3, 0.0, 0.0))  # ... a late foreign one
+    io.ros.wait_for(lambda: node.rejected >= 1, what="the late reference refused")
+    io.send(2 * MS, ref=None, js=False, clock=False)  # ... then the estimate of t = 2 ms: answered
+    answered = [io.status_number(2)]
+    io.send(3 * MS)
+    answered.append(io.status_number(3))
+    assert [to_ns(s.header.stamp) for s in answered] == [2 * MS, 3 * MS]
+    assert all(s.tau == expected.tau and not s.stale for s in answered)
+    io.send(3 * MS, est=None, js=False, clock=False)  # a re-send of the held one: ignored, not refused
+    io.send(4 * MS)
+    assert to_ns(io.status_number(4).header.stamp) == 4 * MS and node.rejected == 1
