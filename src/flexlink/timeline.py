@@ -12,8 +12,12 @@ more than the silence (plus ``max_gap``) is taken at once: time went on as long 
 (a realtime plant's stamps are its clock; a plant re-sending its first state every 1.1 s until the loop
 closes is such a line, and holding each re-send locked the loop out for good). Further ahead than that,
 the sample is *held*: a bad stamp and a real gap look alike until the next sample, which tells them
-apart. If the next sample follows the held one (within ``max_gap``), time really moved on and both are
-used, in order; otherwise the held one is refused and the next is judged against the old line. A sample
+apart. If the next sample follows the held one, by no more than the time between their arrivals plus
+``max_gap``, time really moved on and both are used, in order; otherwise the held one is refused and the
+next is judged against the old line. (Measured from the arrivals, so that sparse samples confirm each
+other too: a node stopped while the plant's first state was on its way took that state late, and each
+re-send, 1.1 s later in its stamp but less in its arrival, was held; "within ``max_gap``" never confirmed
+one, and the loop never closed.) A sample
 behind the line after a silence is held the same way (a restarted plant). A line that refuses everything
 is therefore silent, and after ``max_gap`` the next sample off the line is held and judged: no input is
 locked out for good. A refused sample changes nothing: not the last stamp, not the time origin. So
@@ -55,7 +59,7 @@ class TimeLine(Generic[T]):
         self.max_gap_ns = max_gap_ns
         self.last_ns: int | None = None  # the newest accepted stamp
         self._alive_ns = 0  # monotonic time [ns] the line last took a sample (or a duplicate of one)
-        self._held: tuple[int, T] | None = None
+        self._held: tuple[int, T, int] | None = None  # (stamp, item, monotonic arrival)
 
     def offer(self, ns: int, item: T, now_ns: int | None = None) -> Offer[T]:
         """Judge the sample stamped ``ns`` that arrived at ``now_ns`` (monotonic; default: now); ``item``
@@ -64,9 +68,9 @@ class TimeLine(Generic[T]):
         out: Offer[T] = Offer()
         held, self._held = self._held, None
         if held is not None:
-            held_ns, held_item = held
-            if 0 < ns - held_ns <= self.max_gap_ns:  # the next one follows it: time moved on
-                self.last_ns = held_ns
+            held_ns, held_item, held_at = held
+            if 0 < ns - held_ns <= now - held_at + self.max_gap_ns:  # the next one follows it: time moved on
+                self.last_ns, self._alive_ns = held_ns, held_at
                 out.use.append(held_item)
             else:
                 last = self.last_ns
@@ -95,7 +99,7 @@ class TimeLine(Generic[T]):
                 # further ahead than the silence (a bad stamp, or a gap nothing can tell from one) or
                 # behind (a restarted plant, a line taken over by a bad one while the plant was starved):
                 # held, the next sample tells
-                self._held = (ns, item)
+                self._held = (ns, item, now)
         elif ns < last:
             out.refused.append(f"time went backwards: stamp {ns * 1e-9:.6f} s after {last * 1e-9:.6f} s")
         else:

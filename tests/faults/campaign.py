@@ -7,7 +7,7 @@ Every case starts real processes (`flexlink launch`, `flexlink analyze`, ...) on
 localhost discovery, injects the fault, and decides pass or fail from what it can observe: exit codes and
 messages, the processes left on the domain, the recorded bag (every torque and voltage in it), the plant's
 and the bridge's run summaries. The quick cases also run in `make test` (test_quick_cases.py). A fault is
-injected at a point of the run (after "time starts", then a fixed delay into the move): those delays are the
+injected at a point of the run (after the plant's "loop closed: time starts", then a fixed delay into the move): those delays are the
 fault's schedule, not synchronisation; everything else waits on output or exit.
 """
 
@@ -40,6 +40,10 @@ FLEXLINK = str(Path(sys.executable).with_name("flexlink"))
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"  # this process's own nodes (hostile, storm)
 ROOT = Path(__file__).resolve().parents[2]
 RUN_TIMEOUT = 180.0  # s: a graph run that has not ended by then is killed and the case fails
+# the plant's line when its first command arrives: the loop runs from here. (Its start-up line says "time
+# starts when the graph is connected": waiting for "time starts" alone returned there, and in the
+# one-process-per-node layout a fault 2 s later could land before the loop had closed.)
+LOOP_CLOSED = "loop closed: time starts"
 ORPHAN_GOAL_S = 1.0  # s: nodes end this soon after their launcher (issue 10)
 TIMING_GOALS = True  # judge the timing goals (make faults); the quick cases in make test only wait
 # a hostile publisher's rate [Hz]; make test's quick case floods at 2 kHz: at 10 kHz the flooding process
@@ -235,7 +239,7 @@ SIM_NODES = ("plant", "eso", "controller", "trajectory")
 
 def _kill_case(mode: str, layout: str, target: str) -> Outcome:
     with recorded("sim_robust_adrc", "--mode", mode, "--layout", layout, "--duration", "60") as (env, g, bag):
-        g.until("time starts")
+        g.until(LOOP_CLOSED)
         time.sleep(2.0)  # the fault's schedule: into the move
         os.kill(g.pid("plant" if target == "sim" else target), signal.SIGKILL)  # sim: the container
         start = time.monotonic()
@@ -273,7 +277,7 @@ def _stop_case(mode: str, layout: str, target: str, seconds: float) -> Outcome:
         g,
         bag,
     ):
-        g.until("time starts")
+        g.until(LOOP_CLOSED)
         time.sleep(2.0)
         pid = g.pid("plant" if target == "sim" else target)  # sim: the container
         os.kill(pid, signal.SIGSTOP)
@@ -433,7 +437,7 @@ case(
     "sim realtime: the launcher (and its recorder) SIGKILLed",
     "every node ends within 1 s (parent-death signal); the unclosed bag is recovered by `bag info --recover`",
     quick=True,
-)(lambda: _launcher_kill("sim_robust_adrc", "time starts"))
+)(lambda: _launcher_kill("sim_robust_adrc", LOOP_CLOSED))
 case(
     "processes",
     "virtual rig: the launcher SIGKILLed",
@@ -448,7 +452,7 @@ case(
 )
 def _recorder_stall() -> Outcome:
     with recorded("sim_robust_adrc", "--mode", "realtime", "--duration", "15") as (env, g, bag):
-        g.until("time starts")
+        g.until(LOOP_CLOSED)
         time.sleep(2.0)
         os.kill(g.run.popen.pid, signal.SIGSTOP)
         time.sleep(5.0)
@@ -588,7 +592,7 @@ HOSTILE = {
 def _hostile_case(topic: str) -> Outcome:
     make, _ = HOSTILE[topic]
     with recorded("sim_robust_adrc", "--mode", "realtime", "--duration", str(HOSTILE_RUN_S)) as (env, g, bag):
-        g.until("time starts")
+        g.until(LOOP_CLOSED)
         time.sleep(1.0)
         sent = _hostile(env, topic, make(), seconds=3.0, rate=HOSTILE_RATE)
         code = g.finish()
@@ -660,7 +664,7 @@ def _hit_rate(flood: str | None) -> float:
     """Deadline hit rate of a recorded realtime run (HOSTILE_RUN_S), flooded on ``flood`` with its garbage
     at FLOOD_RATE from time start to 1 s before the end (None: nobody else publishes)."""
     with recorded("sim_robust_adrc", "--mode", "realtime", "--duration", str(HOSTILE_RUN_S)) as (env, g, _):
-        g.until("time starts")
+        g.until(LOOP_CLOSED)
         if flood is not None:
             _hostile(env, flood, HOSTILE[flood][0](), seconds=HOSTILE_RUN_S - 1.0, rate=FLOOD_RATE)
         if g.finish() != 0:
@@ -772,7 +776,7 @@ def _stamped_flood(env: dict[str, str], seconds: float, rate: float) -> int:
 def _hostile_stamps() -> Outcome:
     quiet = quiet_rmse()
     with recorded(*STAMPS_RUN) as (env, g, bag):
-        g.until("time starts")
+        g.until(LOOP_CLOSED)
         time.sleep(1.0)
         sent = _stamped_flood(env, STAMPS_FLOOD_S, rate=1000.0)
         code = g.finish()
@@ -918,7 +922,7 @@ def _second_lockstep() -> Outcome:
 
 RIG_RUN = ("virtual_robust_adrc", "--duration", str(STAMPS_RUN_S))
 # (case name, graph, the line after which the loop runs)
-SECOND_SOURCE_GRAPHS = (("sim realtime", STAMPS_RUN, "time starts"), ("virtual rig", RIG_RUN, "armed"))
+SECOND_SOURCE_GRAPHS = (("sim realtime", STAMPS_RUN, LOOP_CLOSED), ("virtual rig", RIG_RUN, "armed"))
 for (_where, _run, _started), (_topic, _who) in itertools.product(
         SECOND_SOURCE_GRAPHS, (("joint_states", "a second plant"), ("reference", "a second trajectory"))):
     @case(
@@ -1201,7 +1205,7 @@ def _storm() -> Outcome:
         with domain() as env:
             g = Graph(env, "sim_robust_adrc", "--mode", "realtime", "--duration", "16")
             try:
-                g.until("time starts")
+                g.until(LOOP_CLOSED)
                 if storm:
                     answers, final, applied = _storm_calls(env)
                 code = g.finish()

@@ -48,7 +48,7 @@ def graph() -> Iterator[tuple[dict[str, str], str]]:
         )
         try:
             url = re.search(r"live view: (ws://\S+)", run.wait_for_line("live view: ws://", timeout=120))
-            run.wait_for_line("time starts", timeout=120)
+            run.wait_for_line("loop closed: time starts", timeout=120)
             yield env, url.group(1)
         finally:
             run.stop()

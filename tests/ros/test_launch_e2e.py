@@ -105,7 +105,7 @@ def test_ctrl_c_or_sigterm_stops_every_node_and_closes_the_bag(ros_env, tmp_path
         ros_env,
     )
     try:
-        proc.wait_for_line("time starts", timeout=120)
+        proc.wait_for_line("loop closed: time starts", timeout=120)
         assert len(processes_on_domain(ros_env["ROS_DOMAIN_ID"])) >= 2  # launcher + the sim container
         os.kill(proc.popen.pid, sig)  # the launcher only, as a terminal or supervisor would
         assert proc.finish(timeout=60) == 130
@@ -189,7 +189,7 @@ def test_a_launch_with_the_view_gives_its_processes_one_tap_and_removes_it_when_
     launch = [flexlink_path(), "launch", "sim_robust_adrc", "--view", "--view-port", "0"]  # lockstep
     proc = Proc(launch, ros_env)
     try:
-        proc.wait_for_line("time starts", timeout=120)
+        proc.wait_for_line("loop closed: time starts", timeout=120)
         taps = [_tap_of(pid) for pid in processes_on_domain(ros_env["ROS_DOMAIN_ID"])]
         named = [t for t in taps if t is not None]
         assert len(named) == 2 and len(set(named)) == 1, taps  # the sim container and the view: the same file

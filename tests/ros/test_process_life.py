@@ -27,7 +27,7 @@ def test_a_killed_launcher_takes_every_node_with_it(ros_env, layout):
                 ros_env)
     did = ros_env["ROS_DOMAIN_ID"]
     try:
-        proc.wait_for_line("time starts", timeout=120)
+        proc.wait_for_line("loop closed: time starts", timeout=120)
         nodes = [p for p in processes_on_domain(did) if p != proc.popen.pid]
         assert len(nodes) == (1 if layout == "graph" else 4)
         os.kill(proc.popen.pid, signal.SIGKILL)  # no handler runs: only the kernel can tell the nodes
@@ -46,7 +46,7 @@ def test_a_background_launch_with_sigint_ignored_still_stops_on_sigint(ros_env):
     try:
         assert popen.stdout is not None
         for line in popen.stdout:
-            if "time starts" in line:
+            if "loop closed: time starts" in line:
                 break
         popen.send_signal(signal.SIGINT)
         assert popen.wait(timeout=TIMEOUT_S) == 130

@@ -83,6 +83,28 @@ def test_a_plant_re_sending_its_first_state_until_the_loop_closes_is_never_locke
     assert tl.offer(4401 * MS, 5, now_ns=4401 * MS + MS).use == [5]  # the loop closed: 1 ms steps
 
 
+def test_a_first_state_taken_late_does_not_lock_out_the_re_sends_that_follow_it():
+    # a node SIGSTOPped 0.5 s while the realtime plant's state 0 was on its way (the campaign's ESO): it
+    # took that state 0.5 s after its stamp, so each re-send (1.1 s on in its stamp) came only 0.6 s after
+    # the last arrival, further ahead than the silence: held. Before the held sample was confirmed by the
+    # arrivals, no re-send ever confirmed another (1.1 s apart > max_gap) and the loop never closed.
+    tl = line()
+    assert tl.offer(0, 0, now_ns=500 * MS).use == [0]
+    assert tl.offer(1100 * MS, 1, now_ns=1100 * MS).use == []  # held: 1.1 s on after 0.6 s of silence
+    resent = tl.offer(2200 * MS, 2, now_ns=2200 * MS)  # 1.1 s later in both: it follows the held one
+    assert resent.use == [1, 2] and resent.refused == [] and tl.last_ns == 2200 * MS
+    assert tl.offer(2201 * MS, 3, now_ns=2201 * MS).use == [3]  # the loop closed: 1 ms steps
+
+
+def test_a_held_stamp_is_not_confirmed_by_a_next_further_ahead_than_its_arrival():
+    tl = line()
+    tl.offer(0, 0, now_ns=0)
+    assert tl.offer(3_600_000 * MS, -1, now_ns=150 * MS).use == []  # held after a silence
+    # 10 ms later in arrival, 1 s later in stamp: not time moving on
+    nxt = tl.offer(3_601_000 * MS, -2, now_ns=160 * MS)
+    assert -1 not in nxt.use and "beyond max_gap" in nxt.refused[0] and tl.last_ns == 0
+
+
 def test_a_gap_further_ahead_than_the_silence_is_held_and_bridged_when_the_next_follows_it():
     tl = line()
     tl.offer(0, 0, now_ns=0)
