@@ -7,8 +7,8 @@ Every case starts real processes (`flexlink launch`, `flexlink analyze`, ...) on
 localhost discovery, injects the fault, and decides pass or fail from what it can observe: exit codes and
 messages, the processes left on the domain, the recorded bag (every torque and voltage in it), the plant's
 and the bridge's run summaries. The quick cases also run in `make test` (test_quick_cases.py). A fault is
-injected at a point of the run (after the plant's "loop closed: time starts", then a fixed delay into the move): those delays are the
-fault's schedule, not synchronisation; everything else waits on output or exit.
+injected at a point of the run (after the plant's "loop closed: time starts", then a fixed delay into the
+move): those delays are the fault's schedule, not synchronisation; everything else waits on output or exit.
 """
 
 from __future__ import annotations
