@@ -74,6 +74,7 @@ from flexlink.ros.params import declare_specs
 from flexlink.ros.qos import CLOCK_QOS, CONTROL_QOS, INPUT_QOS, SUMMARY_QOS
 from flexlink.rt import RT_PARAMS, Durations, PeriodicLoop, RealtimeSettings, apply_realtime, problems_message
 from flexlink.sim import SIM_PARAMS, hub_measurement
+from flexlink.timeline import Refusals
 from flexlink_msgs.msg import ControllerStatus
 
 NODE_PARAMS: tuple[ParamSpec, ...] = (
@@ -203,6 +204,7 @@ class PlantNode(Node):
         self.stats = dict(samples=0, rejected_torques=0, unexpected_commands=0, deadline_misses=0,
                           overruns=0, command_timeouts=0)
         self.latencies = Durations()
+        self._torque_refusals = Refusals(self.get_logger().warning, "torque_command")
         self.get_logger().info(
             f"{p['mode']} plant, h = {p['h']:g} s, {self._n - 1} modes, "
             f"duration = {p['duration']:g} s; time starts when the graph is connected")
@@ -271,10 +273,10 @@ class PlantNode(Node):
         """The torque the plant applies for the command ``tau``."""
         if not (math.isfinite(tau) and abs(tau) <= self.p["max_abs_torque"]):
             self.stats["rejected_torques"] += 1
-            self.get_logger().warning(
-                f"torque_command {tau!r} is non-finite or above max_abs_torque = "
-                f"{self.p['max_abs_torque']:g} N m: applying zero torque "
-                f"({self.stats['rejected_torques']} rejected so far)", throttle_duration_sec=1.0)
+            # counted, said at most once a second: a throttled rclpy log call costs ~0.4 ms even when it
+            # prints nothing, and a 1 kHz flood of bad commands cost the loop 0.019 of its deadlines
+            self._torque_refusals.refuse(f"{tau!r} is non-finite or above max_abs_torque = "
+                                         f"{self.p['max_abs_torque']:g} N m: applying zero torque")
             return 0.0
         lim = self.p["torque_limit"]
         return min(max(tau, -lim), lim)
@@ -375,9 +377,11 @@ class PlantNode(Node):
         return True
 
     def stop(self) -> None:
-        """End the realtime loop thread (run_nodes calls it when spinning ends)."""
+        """End the realtime loop thread (run_nodes calls it when spinning ends); say the count of refused
+        torque commands, if any."""
         if self._loop is not None:
             self._loop.stop()
+        self._torque_refusals.total()
 
     # --- end of run -----------------------------------------------------------------------------------------
     def summary(self) -> dict:

@@ -271,8 +271,17 @@ for _mode in ("lockstep", "realtime"):
         )(lambda m=_mode, n=_node: _kill_case(m, "processes", n))
 
 
+# s: the run of a stop case. A 5 s stop in realtime lets the arm coast open loop (0.26 m of tip deflection
+# in one bag) and the link then rings down with the loop's slowest pole: |z| = 0.99982 at Mc 0.3 by
+# `flexlink stability` (mode 1, damping 0.025 at 1.1 Hz), a 5.7 s time constant (5.9 s measured in that
+# bag). In a 24 s run the last 5 s began 12 s after the stop, and the hub still swung 23 mrad with the link;
+# 60 s leaves it 48 s, 8 time constants.
+STOP_RUN_S = {0.05: 24, 0.5: 24, 5.0: 60}
+
+
 def _stop_case(mode: str, layout: str, target: str, seconds: float) -> Outcome:
-    with recorded("sim_robust_adrc", "--mode", mode, "--layout", layout, "--duration", "24") as (
+    run_s = STOP_RUN_S[seconds] if mode == "realtime" else 24  # lockstep: time stops with the process
+    with recorded("sim_robust_adrc", "--mode", mode, "--layout", layout, "--duration", str(run_s)) as (
         env,
         g,
         bag,
@@ -292,8 +301,9 @@ def _stop_case(mode: str, layout: str, target: str, seconds: float) -> Outcome:
         import numpy as np
 
         # the reference of a skipped sample is missing (NaN): the error over the samples that have one.
-        # After a long open-loop stretch the link rings down with mode 1's time constant (about 6 s at zeta
-        # 0.025): the error must fall by 3x from the 10 s after the stop to the last 5 s, or be small
+        # After a long open-loop stretch the link rings down with the closed loop's mode 1 (damping 0.025 at
+        # 1.1 Hz: STOP_RUN_S): the error must fall by 3x from the 10 s after the stop to the last 5 s, or be
+        # small
         err = np.abs(m.q[:, 0] - m.reference["position"])
         after = float(np.nanmax(err[(m.t > 2.0) & (m.t < 12.0)]))
         end = float(np.nanmax(err[m.t > m.t[-1] - 5.0]))
@@ -302,7 +312,7 @@ def _stop_case(mode: str, layout: str, target: str, seconds: float) -> Outcome:
         return Outcome(
             f"exit {code}; deadline misses {summary.get('deadline_misses', 0)}, command timeouts {timeouts}; "
             f"largest q_r error {after:.1e} rad in the 10 s after the stop, {end:.1e} rad over the last 5 s "
-            f"of 24",
+            f"of {run_s}",
             ok,
             {"deadline_misses": summary.get("deadline_misses", 0), "command_timeouts": timeouts,
              "error_after_rad": after, "end_error_rad": end},

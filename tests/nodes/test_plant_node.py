@@ -142,6 +142,18 @@ def test_bad_torque_commands_apply_zero_torque_and_are_counted(ros):
     assert all(np.isfinite(s.position).all() for s in fake.states)
 
 
+def test_a_flood_of_bad_torque_commands_is_counted_and_said_once_a_second(ros):
+    # a throttled rclpy log call costs ~0.4 ms even when it prints nothing: a 1 kHz flood on
+    # torque_command cost the realtime loop 0.019 of its deadlines while each refusal made one
+    plant = ros.node(PlantNode, min_subscribers=1)
+    said = []
+    plant._torque_refusals._say = said.append
+    for _ in range(1000):
+        assert plant._admit(math.nan) == 0.0
+    assert plant.stats["rejected_torques"] == 1000 and plant._torque_refusals.count == 1000
+    assert len(said) == 1 and "rejected torque_command" in said[0] and "nan is non-finite" in said[0]
+
+
 def test_payload_changes_at_run_time_through_the_parameter_service(ros):
     FakeController(ros, lambda k: 0.0)
     plant = ros.node(PlantNode, min_subscribers=1)
