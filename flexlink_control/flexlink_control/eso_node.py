@@ -56,6 +56,10 @@ HUB_SPEED_MAX = 20.0
 # 0.1 mrad in the sim): a second arm at rest is taken only while ours passes within this of it
 GATE_MIN = 5e-3
 GATE_LOCKOUT = 50  # samples refused in a row by the gate (stale_timeout's 50 ms at 1 kHz): restart
+# omega0 t: an observer (re)started this long ago has no rate to predict by yet (its error response
+# (1 + w t + (w t)^2 / 2) e^(-w t) is 0.014 at w t = 8): a hub turning 5 rad/s when the observer restarted
+# at its angle with zero rate was 5 mrad off the first prediction, and its own samples were refused
+SETTLE = 8.0
 
 
 class EsoNode(Node):
@@ -73,6 +77,8 @@ class EsoNode(Node):
         self._last_ns = -1
         self._confirm = False  # the next start needs a sample that the one after it confirms
         self._gated = 0  # samples refused in a row by _fits
+        self._used = 0  # samples used since the observer (re)started
+        self._last_q = 0.0  # the hub angle of the last sample used
         self._candidate: JointSample | None = None
         self._pub = self.create_publisher(EsoEstimate, "eso/estimate", CONTROL_QOS)
         self._state_sub = self.create_subscription(JointState, "joint_states", self._on_state, INPUT_QOS)
@@ -99,9 +105,12 @@ class EsoNode(Node):
         if self.eso is None or self._last_ns < 0:
             return True
         dt = max((s.ns - self._last_ns) * 1e-9, self.p["h"])
-        x1, x2, _ = self.eso.state
-        off = s.q[0] - (x1 + x2 * dt)
-        if abs(off) <= GATE_MIN + HUB_SPEED_MAX * (dt - self.p["h"]):
+        if self._used * self.p["h"] * self.eso.omega0 < SETTLE:  # converging: no rate to predict by yet
+            off, bound = s.q[0] - self._last_q, GATE_MIN + HUB_SPEED_MAX * dt
+        else:
+            x1, x2, _ = self.eso.state
+            off, bound = s.q[0] - (x1 + x2 * dt), GATE_MIN + HUB_SPEED_MAX * (dt - self.p["h"])
+        if abs(off) <= bound:
             self._gated = 0
             return True
         self._gated += 1
@@ -153,11 +162,12 @@ class EsoNode(Node):
         periods = max(1, k - self._k)
         if self.eso is None:
             self.eso = ESO(self.p["omega0"], self.p["b0"], self.p["h"], x1=s.q[0])
-            self._origin_ns, self._k, k, periods = s.ns, -1, 0, 1
+            self._origin_ns, self._k, k, periods, self._used = s.ns, -1, 0, 1, 0
         self._k = max(k, self._k + 1)
         self.gaps += periods > 1
         est = self.eso.update(s.q[0], s.tau, periods)
         self._last, self._last_ns = eso_estimate(s.ns, est, self.eso.omega0, self.eso.b0), s.ns
+        self._used, self._last_q = self._used + 1, s.q[0]
         self._pub.publish(self._last)
 
     def _confirmed(self, s: JointSample) -> bool:

@@ -5,8 +5,13 @@ modes. Triggering on the state rather than on /clock gives the controller exactl
 state with the identical stamp (which is how it pairs inputs), needs no use_sim_time, and works the same
 behind the hardware bridge, which publishes no /clock. Only the stamp is read; the state arrives as the
 plant's own message object inside a container (flexlink.ros.intra), so the subscription is typed.
-The profile's time origin is the first state's stamp (0 in lockstep; the system time of the first sample
-in realtime and on hardware), so ``t0`` delays the move relative to the first sample. Stamps are judged on
+The profile's time origin is the stamp of the state the loop starts from (0 in lockstep; the system time
+of that sample in realtime and on hardware), so ``t0`` delays the move relative to it. Until one state
+follows another within ``max_gap`` the loop has not closed: a realtime plant re-sends its first state,
+stamped anew, every 1.1 s until a command answers it (an input of the controller not yet matched lost the
+first), and each re-send is time 0 again. (Taking the first one as the origin started the move 2.2 s
+along in the one-process-per-node layout: the controller's first command found the hub 0.29 rad off its
+reference.) Stamps are judged on
 the node's time line (flexlink.timeline, ``max_gap``): a state stamped far ahead (a foreign publisher's) is
 answered only if the next state follows it, one before the last never, a repeated one again.
 A parameter change rebuilds the profile from the next sample (changing a target in the middle of a move
@@ -41,14 +46,16 @@ class TrajectoryNode(Node):
         super().__init__("trajectory", **kwargs)
         self.p = declare_specs(self, NODE_PARAMS, apply=self._rebuild)
         self.profile = make_trajectory(**self._profile_values(self.p))
-        self._origin_ns: int | None = None
+        self._origin_ns: int | None = None  # the profile's time 0 (stamp)
+        self._last_ns: int | None = None  # the newest state answered before the loop closed
+        self._running = False  # a state has followed another within max_gap: the origin is fixed
         self._line: TimeLine[int] = TimeLine(seconds_to_ns(self.p["max_gap"]))
         self._refusals = Refusals(self.get_logger().warning, "joint_states")
         self._pub = self.create_publisher(Reference, "reference", CONTROL_QOS)
         self.create_subscription(JointState, "joint_states", self._on_state, INPUT_QOS)
         shown = ", ".join(f"{k} = {self.p[k]:g}" for k in PROFILE_KEYS[self.p["profile"]])
-        self.get_logger().info(f"{self.p['profile']} reference ({shown}); its time 0 is the first "
-                               "joint_states")
+        self.get_logger().info(f"{self.p['profile']} reference ({shown}); its time 0 is the joint_states "
+                               "the loop starts from")
 
     @staticmethod
     def _profile_values(values: dict) -> dict:
@@ -69,8 +76,13 @@ class TrajectoryNode(Node):
         for reason in offer.refused:
             self._refusals.refuse(reason)
         for t in offer.use + ([ns] if offer.duplicate else []):
-            if self._origin_ns is None:
-                self._origin_ns = t
+            if not self._running:
+                last, self._last_ns = self._last_ns, t
+                if last is not None and 0 < t - last <= self._line.max_gap_ns:
+                    self._running = True
+                else:
+                    self._origin_ns = t  # the first state, or a re-send of it: the loop is not closed
+            assert self._origin_ns is not None
             self._pub.publish(reference(t, self.profile.sample(ns_to_seconds(t - self._origin_ns))))
 
     def stop(self) -> None:

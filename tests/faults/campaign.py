@@ -274,18 +274,23 @@ for _mode in ("lockstep", "realtime"):
 # s: the run of a stop case. A 5 s stop in realtime lets the arm coast open loop (0.26 m of tip deflection
 # in one bag) and the link then rings down with the loop's slowest pole: |z| = 0.99982 at Mc 0.3 by
 # `flexlink stability` (mode 1, damping 0.025 at 1.1 Hz), a 5.7 s time constant (5.9 s measured in that
-# bag). In a 24 s run the last 5 s began 12 s after the stop, and the hub still swung 23 mrad with the link;
-# 60 s leaves it 48 s, 8 time constants.
-STOP_RUN_S = {0.05: 24, 0.5: 24, 5.0: 60}
+# bag). After a 5 s eso stop, one process per node, the final 5 s q_r RMSE was 3.9 mrad at 48 s, 0.49 at 60
+# and 0.037 at 75; after a 500 ms stop 0.047 mrad at 24 s.
+STOP_RUN_S = {0.05: 24, 0.5: 24, 5.0: 75}
+TRACKING_GOAL = 1e-3  # rad: q_r RMSE over the final 5 s after a fault (issue 14)
 
 
 def _stop_case(mode: str, layout: str, target: str, seconds: float) -> Outcome:
+    """Judged by the hub's tracking over the final 5 s (q_r RMSE <= TRACKING_GOAL), next to the same run
+    without the fault. Lockstep: time stops with the process, so the run is the quiet one (within 2x of it).
+    Realtime: the fault is physical (the arm coasted open loop) and its tail rings down at the loop's own
+    rate, while the quiet run's error decays to nothing (0.023 mrad at 24 s, 0.0003 at 48 s, one process per
+    node): a ratio to it would measure the run's length, so the limit is absolute, and it is a tracking
+    error, not a deadline rate: it does not depend on the machine's hour."""
     run_s = STOP_RUN_S[seconds] if mode == "realtime" else 24  # lockstep: time stops with the process
-    with recorded("sim_robust_adrc", "--mode", mode, "--layout", layout, "--duration", str(run_s)) as (
-        env,
-        g,
-        bag,
-    ):
+    graph = ("sim_robust_adrc", "--mode", mode, "--layout", layout, "--duration", str(run_s))
+    quiet = quiet_rmse(graph)
+    with recorded(*graph) as (env, g, bag):
         g.until(LOOP_CLOSED)
         time.sleep(2.0)
         pid = g.pid("plant" if target == "sim" else target)  # sim: the container
@@ -300,22 +305,21 @@ def _stop_case(mode: str, layout: str, target: str, seconds: float) -> Outcome:
         m = load_run(bag)
         import numpy as np
 
-        # the reference of a skipped sample is missing (NaN): the error over the samples that have one.
-        # After a long open-loop stretch the link rings down with the closed loop's mode 1 (damping 0.025 at
-        # 1.1 Hz: STOP_RUN_S): the error must fall by 3x from the 10 s after the stop to the last 5 s, or be
-        # small
+        # the reference of a skipped sample is missing (NaN): the error over the samples that have one
         err = np.abs(m.q[:, 0] - m.reference["position"])
         after = float(np.nanmax(err[(m.t > 2.0) & (m.t < 12.0)]))
-        end = float(np.nanmax(err[m.t > m.t[-1] - 5.0]))
+        end = final_rmse(bag)
         timeouts = summary.get("command_timeouts", 0)
-        ok = code == 0 and finite_bounded(tau, 10.0) and (end < 1e-3 or end < after / 3.0) and end < 2e-2
+        ok = code == 0 and finite_bounded(tau, 10.0) and end <= TRACKING_GOAL
+        if mode == "lockstep":
+            ok = ok and end <= 2.0 * quiet
         return Outcome(
             f"exit {code}; deadline misses {summary.get('deadline_misses', 0)}, command timeouts {timeouts}; "
-            f"largest q_r error {after:.1e} rad in the 10 s after the stop, {end:.1e} rad over the last 5 s "
-            f"of {run_s}",
+            f"largest q_r error {after * 1e3:.3g} mrad in the 10 s after the stop; q_r RMSE over the final "
+            f"5 s of {run_s} {end * 1e3:.3g} mrad (without the fault {quiet * 1e3:.3g})",
             ok,
             {"deadline_misses": summary.get("deadline_misses", 0), "command_timeouts": timeouts,
-             "error_after_rad": after, "end_error_rad": end},
+             "error_after_rad": after, "end_rmse_rad": end, "quiet_rmse_rad": quiet},
         )
 
 
@@ -337,6 +341,8 @@ for _mode in ("realtime", "lockstep"):
             _what = "the `sim` container" if _target == "sim" else _target
             _expect = _STOP_EXPECTED.get(
                 (_mode, _target), "time stops with the stopped process and resumes; run completes (exit 0)")
+            _expect += f"; q_r RMSE over the final 5 s <= {TRACKING_GOAL * 1e3:g} mrad" + (
+                " and within 2x of the run without the fault" if _mode == "lockstep" else "")
             for _t in (0.05, 0.5, 5.0):
                 case("processes", f"sim {_mode}, {_layout}: {_what} SIGSTOPped {_t * 1e3:g} ms", _expect)(
                     lambda m=_mode, la=_layout, n=_target, t=_t: _stop_case(m, la, n, t)
@@ -707,7 +713,6 @@ def _flood_cost() -> Outcome:
 # --- hostile stamps ---------------------------------------------------------------------------------------
 STAMPS_RUN_S = 12.0  # the move ends at 5 s; tracking is judged over the final 5 s (settled at the target)
 STAMPS_FLOOD_S = 2.0
-TRACKING_GOAL = 1e-3  # rad: q_r RMSE over the final 5 s (issue 14)
 # the stamps of the foreign samples, from the wall clock (realtime samples are stamped with it): an hour
 # ahead and behind, half a second ahead and behind, 5 ms behind the newest (reordered). A foreign sample
 # stamped where the plant's next one will be cannot be told from it by its stamp: rclpy 7's message info

@@ -209,3 +209,16 @@ def test_after_a_lockout_of_unfitting_samples_the_observer_restarts_at_a_confirm
     est = send(state(GATE_LOCKOUT + 1, 3.0, 0.0), 2)  # it confirms the candidate
     assert node.rejected == GATE_LOCKOUT - 1
     assert to_ns(est.header.stamp) == (GATE_LOCKOUT + 1) * 1_000_000 and est.x1_hat == 3.0
+
+
+def test_a_hub_already_turning_when_the_observer_starts_is_not_refused_as_another_arm(ros, eso_graph):
+    # the observer starts (or restarts, after a gap) at the measured angle with zero rate: a hub turning
+    # 15 rad/s (under HUB_SPEED_MAX) is 15 mrad off its first prediction, beyond GATE_MIN; until the rate
+    # has converged (SETTLE) a sample is judged by what the hub can turn since the last one
+    node, send, estimates = eso_graph
+    speed = 15.0
+    for k in range(60):  # one at a time (the input queue keeps the newest 10)
+        send.publish(state(k, speed * k * 1e-3, 0.0))
+        ros.wait_for(lambda k=k: len(estimates) + node.rejected > k, what=f"sample {k} judged")
+    assert node.rejected == 0 and len(estimates) == 60
+    assert estimates.snapshot()[-1].x2_hat == pytest.approx(speed, rel=0.01)

@@ -27,6 +27,35 @@ def test_references_follow_the_state_stamps_from_the_first_one(ros):
         assert (ref.position, ref.velocity, ref.acceleration) == profile.sample(k * 1e-3)
 
 
+def test_the_move_starts_from_the_state_the_loop_closes_on_not_the_first_one_sent(ros):
+    """A realtime plant re-sends its first state, stamped with the system time, until a command answers
+    (plant_node, RETRY_S = 1.1 s): each re-send is time 0 of the profile, and the move starts from the one
+    the next state follows."""
+    import time
+
+    refs = ros.recorder(Reference, "reference")
+    pub = ros.publisher(JointState, "joint_states")
+    node = ros.node(TrajectoryNode, profile="quintic", q1=1.0, T=0.01)
+    ros.wait_for(lambda: pub.get_subscription_count() >= 1 and refs.sub.get_publisher_count() >= 1)
+    profile = make_trajectory(profile="quintic", q1=1.0, T=0.01)
+    silence = 1.5 * node.p["max_gap"]  # the scenario's re-send interval: the line silent beyond max_gap
+    stamps = []
+    for k in range(3):
+        if k:
+            time.sleep(silence)
+        stamps.append(time.time_ns())
+        pub.publish(joint_state(stamps[-1], ["hub", "mode1"], [0.0, 0.0], [0.0, 0.0], 0.0))
+        ros.wait_for(lambda k=k: len(refs) > k, what=f"the reference of send {k}")
+    for k in range(1, 6):  # the loop closed on the third send: one state per period from it
+        pub.publish(joint_state(stamps[-1] + k * 1_000_000, ["hub", "mode1"], [0.0, 0.0], [0.0, 0.0], 0.0))
+    ros.wait_for(lambda: len(refs) >= 8, what="8 references")
+    got = refs.snapshot()
+    assert [to_ns(r.header.stamp) for r in got] == stamps + [stamps[-1] + k * 1_000_000 for k in range(1, 6)]
+    assert [(r.position, r.velocity, r.acceleration) for r in got] == (
+        [profile.sample(0.0)] * 3 + [profile.sample(k * 1e-3) for k in range(1, 6)])
+    assert node.rejected == 0
+
+
 def test_a_state_stamped_far_ahead_or_behind_gets_no_reference_and_moves_nothing(ros):
     refs = ros.recorder(Reference, "reference")
     pub = ros.publisher(JointState, "joint_states")
