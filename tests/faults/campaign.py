@@ -367,13 +367,16 @@ def _rig_case(signame: str, seconds: float) -> Outcome:
         code = g.finish()
         st = bridge_statuses(bag)
         stamp = [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in st]
-        trip = next(
-            (i for i in range(1, len(st)) if st[i - 1].armed and not st[i].armed and stamp[i] >= faulted_at),
-            None,
-        )
+        at = next((i for i in range(len(st)) if stamp[i] >= faulted_at), None)
+        if at is None:
+            return Outcome(f"exit {code}; no bridge status after the fault", False)
+        # disarmed at the fault (a command timeout of this layout before it, auto_arm not yet re-armed): at
+        # 0 V already, and it must stay there; else the first disarm after the fault
+        trip = at if not st[at].armed else next(
+            (i for i in range(at + 1, len(st)) if st[i - 1].armed and not st[i].armed), None)
         if trip is None:
             return Outcome(f"exit {code}; the bridge never disarmed after the fault", False)
-        age_ms = st[trip].command_age * 1e3
+        age_ms = st[trip].command_age * 1e3 if trip > at else 0.0
         rearm = next((i for i in range(trip, len(st)) if st[i].armed), len(st))
         latched = all(m.voltage_applied == 0.0 for m in st[trip:rearm])
         volts = [m.voltage_applied for m in st]
@@ -382,8 +385,9 @@ def _rig_case(signame: str, seconds: float) -> Outcome:
         fault = next((m.fault for m in st[trip:rearm] if m.fault), "")
         again = "re-armed by auto_arm" if rearm < len(st) else f"the end, latched: {fault or 'not re-armed'}"
         ok = ok and (rearm < len(st) or bool(fault) or signame == "SIGKILL")
+        zero = f"0 V at command age {age_ms:.1f} ms" if trip > at else "0 V already at the fault (disarmed)"
         return Outcome(
-            f"exit {code}; 0 V at command age {age_ms:.1f} ms, held until {again} "
+            f"exit {code}; {zero}, held until {again} "
             f"({(rearm - trip) * 1e-3:.2f} s), voltages finite and within 6 V",
             ok,
             {"zero_volts_at_ms": round(age_ms, 2)},
