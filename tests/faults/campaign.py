@@ -275,7 +275,8 @@ for _mode in ("lockstep", "realtime"):
 # in one bag) and the link then rings down with the loop's slowest pole: |z| = 0.99982 at Mc 0.3 by
 # `flexlink stability` (mode 1, damping 0.025 at 1.1 Hz), a 5.7 s time constant (5.9 s measured in that
 # bag). After a 5 s eso stop, one process per node, the final 5 s q_r RMSE was 3.9 mrad at 48 s, 0.49 at 60
-# and 0.037 at 75; after a 500 ms stop 0.047 mrad at 24 s.
+# and 0.037 at 75 (with the ESO's settling gate, eso_node SETTLE: 0.21, 0.026 and 0.0021); after a 500 ms
+# stop 0.047 mrad at 24 s.
 STOP_RUN_S = {0.05: 24, 0.5: 24, 5.0: 75}
 TRACKING_GOAL = 1e-3  # rad: q_r RMSE over the final 5 s after a fault (issue 14)
 
