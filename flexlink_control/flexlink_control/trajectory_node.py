@@ -47,7 +47,6 @@ class TrajectoryNode(Node):
         self.p = declare_specs(self, NODE_PARAMS, apply=self._rebuild)
         self.profile = make_trajectory(**self._profile_values(self.p))
         self._origin_ns: int | None = None  # the profile's time 0 (stamp)
-        self._last_ns: int | None = None  # the newest state answered before the loop closed
         self._running = False  # a state has followed another within max_gap: the origin is fixed
         self._line: TimeLine[int] = TimeLine(seconds_to_ns(self.p["max_gap"]))
         self._refusals = Refusals(self.get_logger().warning, "joint_states")
@@ -72,16 +71,17 @@ class TrajectoryNode(Node):
 
     def _on_state(self, msg: JointState) -> None:
         ns = to_ns(msg.header.stamp)
+        last = self._line.last_ns  # the newest state answered before this one
         offer = self._line.offer(ns, ns)
         for reason in offer.refused:
             self._refusals.refuse(reason)
         for t in offer.use + ([ns] if offer.duplicate else []):
             if not self._running:
-                last, self._last_ns = self._last_ns, t
                 if last is not None and 0 < t - last <= self._line.max_gap_ns:
                     self._running = True
                 else:
                     self._origin_ns = t  # the first state, or a re-send of it: the loop is not closed
+                last = t
             assert self._origin_ns is not None
             self._pub.publish(reference(t, self.profile.sample(ns_to_seconds(t - self._origin_ns))))
 
