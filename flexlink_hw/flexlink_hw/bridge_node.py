@@ -20,9 +20,11 @@ What the loop thread needs, so that nothing else in the process delays a write p
 - the GIL within a fraction of a period after each blocking call of a sample (the board's read and write,
   the publishes): the node sets Python's switch interval to ``SWITCH_PER_PERIOD * h`` (0.1 ms at 1 kHz;
   CPython's default is 5 ms, and three hand-offs of 5 ms outlast a 12 ms watchdog);
-- the thread that holds the GIL not preempted by ordinary processes: give the executor thread of the
-  bridge's process a SCHED_FIFO priority below the loop thread's (the shipped rig graph: ``containers:
-  rig: thread_priority: 49``, the loop thread 50). A preempted executor holds the GIL the loop waits for;
+- the thread that holds the GIL not preempted by ordinary processes: the executor thread of the
+  bridge's process runs at SCHED_FIFO one below the loop thread's ``thread_priority``
+  (``executor_priority``, applied by flexlink.ros.node_main in a process of its own; the shipped rig
+  graph's container says the same: ``containers: rig: thread_priority: 49``, the loop thread 50). A
+  preempted executor holds the GIL the loop waits for;
 - nothing that can block or take milliseconds in the loop itself: its log lines (a state change: armed,
   a timeout, a fault) are queued and said by the executor thread (a guard condition), and the ESO in the
   same process discretizes a gap in closed form (flexlink.control.eso), not with scipy.
@@ -123,6 +125,9 @@ class BridgeNode(Node):
         self.p = declare_specs(self, BRIDGE_PARAMS, read_only=READ_ONLY, check=_check, apply=self._apply)
         p = self.p
         self._rt = RealtimeSettings.of(p)  # refuses a bad cpu_affinity at start-up
+        # the executor thread of this process, just below the loop thread (module docstring: what the
+        # loop thread needs); flexlink.ros.node_main applies it where no container sets more
+        self.executor_priority = max(0, self._rt.thread_priority - 1)
         self.bridge: Bridge = make_bridge(dict(p))
         self._names = joint_names(p["modes"])
         self._state_pub = self.create_publisher(JointState, "joint_states", CONTROL_QOS)

@@ -5,6 +5,7 @@ hardware test. Every check reads the bridge's own status messages over DDS."""
 from __future__ import annotations
 
 import math
+import os
 import signal
 import threading
 
@@ -346,3 +347,38 @@ def test_the_loop_thread_says_nothing_itself_and_takes_the_gil_back_within_a_ten
     assert {who for who, _ in changes} == {"spin-hardware_bridge"}, changes
     ros.remove(node)
     assert sys.getswitchinterval() == before
+
+
+def _fifo_permitted() -> bool:
+    try:
+        pid = os.fork()
+    except OSError:
+        return False
+    if pid == 0:  # the child tries, so this process's policy is left alone
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+            os._exit(0)
+        except OSError:
+            os._exit(1)
+    return os.waitpid(pid, 0)[1] == 0
+
+
+def test_run_alone_its_executor_thread_runs_at_fifo_just_below_the_loop_thread(ros):
+    """What the loop thread needs (flexlink_hw.bridge_node): in a process of its own (`ros2 run`, `--layout
+    processes`) the executor thread, which holds the GIL the loop thread takes back after every blocking call,
+    is SCHED_FIFO one below the loop thread, as the shipped rig container sets it; where the machine refuses
+    SCHED_FIFO, one warning says so."""
+    status = ros.recorder(BridgeStatus, "hardware_bridge/status")
+    proc = ros.start("flexlink_hw", "hardware_bridge", "-p", "min_subscribers:=0",
+                     "-p", "thread_priority:=30")
+    ros.wait_for(lambda: len(status) > 10, what="bridge statuses")
+    pid = proc.popen.pid
+    if not _fifo_permitted():
+        proc.wait_for_line("real-time settings not applied")
+        assert "thread_priority 29 (SCHED_FIFO)" in "".join(proc.lines)
+        return
+    tasks = [int(t) for t in os.listdir(f"/proc/{pid}/task")]
+    policies = {t: (os.sched_getscheduler(t), os.sched_getparam(t).sched_priority) for t in tasks}
+    assert policies[pid] == (os.SCHED_FIFO, 29), policies  # the main thread: the executor's
+    assert list(policies.values()).count((os.SCHED_FIFO, 30)) == 1, policies  # the loop thread
+    assert proc.stop() == 0

@@ -12,6 +12,7 @@ is flushed, then destroyed.
 
 from __future__ import annotations
 
+import dataclasses
 import gc
 import os
 import sys
@@ -80,6 +81,16 @@ def _refusal(err: Exception) -> str:
     return reason if reason.startswith(f"{name}:") else f"{name}: {reason}"
 
 
+def executor_settings(realtime: RealtimeSettings, nodes: Sequence[Node]) -> RealtimeSettings:
+    """``realtime`` with at least the SCHED_FIFO priority a node asks of the executor thread of its process
+    (``executor_priority``: the hardware bridge, whose loop thread waits for the GIL this thread holds), so
+    a node run alone in a process (``--layout processes``, ``ros2 run``) gets what a container gives it."""
+    wanted = max((getattr(n, "executor_priority", 0) for n in nodes), default=0)
+    if wanted <= realtime.thread_priority:
+        return realtime
+    return dataclasses.replace(realtime, thread_priority=wanted)
+
+
 def run_node(node_factory: Callable[[], Node], args: Sequence[str] | None = None) -> int:
     """Run one node in its own process until shutdown and return the exit code (see :func:`run_nodes`)."""
     return run_nodes([node_factory], args)
@@ -116,7 +127,7 @@ def run_nodes(node_factories: Sequence[Callable[[], Node]], args: Sequence[str] 
         # scans only what the loop allocates, and a full collection costs microseconds, not milliseconds
         gc.collect()
         gc.freeze()
-        problems = apply_realtime(realtime)
+        problems = apply_realtime(executor_settings(realtime, nodes))
         if problems:
             print(f"warning: {problems_message(problems)}", file=sys.stderr)
         dones = [d for d in (getattr(n, "done", None) for n in nodes) if d is not None]
