@@ -6,6 +6,7 @@
 #   make run     setup, then the default experiment through the node graph, and the batch comparison
 #   make bench   setup + bench deps, then tests/benchmarks/run.py (one JSON line per benchmark)
 #   make faults  setup, then the fault campaign (tests/faults/campaign.py) -> docs/reliability.md
+#   make soak    setup, then the 30-minute realtime soak -> docs/reliability.md's soak section
 #   make lock    regenerate requirements/lock.txt after editing requirements/*.txt
 #   make clean   remove .venv and build/
 #
@@ -51,7 +52,7 @@ BENCH_STAMP := $(STAMPS)/bench-$(BENCH_HASH)
 pkg_stamp   = $(STAMPS)/pkg-$(1)-$(call hash_files,$(call tree_files,$(1)) tools/install_ament_python.sh)-$(DEPS_HASH)
 PKG_STAMPS  := $(foreach p,$(NODE_PKGS),$(call pkg_stamp,$(p)))
 
-.PHONY: help setup test lint run bench faults lock clean
+.PHONY: help setup test lint run bench faults soak lock clean
 
 help:
 	@sed -n '3,10s/^# \{0,1\}//p' $(firstword $(MAKEFILE_LIST))
@@ -123,6 +124,10 @@ bench: setup $(BENCH_STAMP)
 # every fault case against the real graphs (about 15 minutes here); writes the results table
 faults: setup
 	$(PY) tests/faults/campaign.py --write docs/reliability.md
+
+# the shipped sim graph 30 minutes in real time, recorded: loss, memory, deadlines per 5 minutes
+soak: setup
+	$(PY) tests/benchmarks/run.py soak --write docs/reliability.md
 
 ## ---- maintenance ------------------------------------------------------------------------------
 # resolves requirements/*.txt from scratch (needs only the venv's pip, not the old lock)
