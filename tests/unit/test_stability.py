@@ -233,3 +233,34 @@ def test_cli_table_has_the_poles_margins_and_verdict(capsys):
 def test_cli_refuses_bad_input_with_exit_2_naming_it(capsys, argv, name):
     code, out, err = run_cli(capsys, "stability", *argv)
     assert code == 2 and out == "" and name in err
+
+
+# computed torque on the Table I arm (zeta = 0) leaves mode 1 with a 480 s time constant: its stationary
+# response takes hours to reach, so it is checked on the damped arm
+@pytest.mark.parametrize(
+    ("law", "params"), [("ladrc", {"kf": 20.0}), ("robust_adrc", {}), ("computed_torque", {"zeta": 0.03})]
+)
+def test_encoder_noise_is_the_batch_loops_response_to_white_noise_of_the_quantisation_variance(law, params):
+    """The certificate's encoder-noise figures (stability.encoder_noise) against the batch loop at rest
+    driven by white noise of the variance step^2/12 of a 4096-count encoder: the linear prediction, not a
+    fit (20 s, the first 2 s left out while the loop settles). The torque change is nearly white and its
+    RMS settles within the run; the torque and the hub angle carry the slow poles (seconds), whose RMS over
+    18 s is within about 10 % of the stationary one."""
+    cert = certify(RunConfig.from_values(law, **params))
+    step = 2.0 * math.pi / 4096
+    r = run(law, duration=20.0, profile="step", q1=0.0, noise_std=step / math.sqrt(12.0), seed=3, **params)
+    late = r.t >= 2.0
+    tau = r.tau[late]
+    assert cert.noise is not None and cert.noise.counts == 4096
+    assert np.sqrt(np.mean(np.diff(tau) ** 2)) == pytest.approx(cert.noise.torque_change_rms, rel=0.05)
+    assert np.sqrt(np.mean(tau**2)) == pytest.approx(cert.noise.torque_rms, rel=0.15)
+    assert np.sqrt(np.mean(r.q[late, 0] ** 2)) == pytest.approx(cert.noise.hub_rms, rel=0.15)
+
+
+def test_encoder_noise_bounds_the_quantised_default_move_and_an_unstable_loop_has_none():
+    """Quantisation is white noise only while the hub crosses counts between samples: over the default move
+    on 4096 counts the torque changes by less than the white-noise figure, and by more than half of it."""
+    cert = certify(RunConfig.from_values("robust_adrc", encoder_counts=4096))
+    measured = float(np.sqrt(np.mean(np.diff(run("robust_adrc", encoder_counts=4096).tau) ** 2)))
+    assert 0.5 * cert.noise.torque_change_rms < measured < cert.noise.torque_change_rms
+    assert certify(RunConfig.from_values("ladrc", kf=0.0)).noise is None

@@ -15,6 +15,10 @@ torque entering the plant (the true input gain b = r / M_r*). Saturation, noise 
 left out (small signal). The certificate reports every pole of the resulting matrix A_cl, its spectral
 radius, the delay margin and the interval of b/b_hat over which the loop stays stable.
 
+Noise: the same matrix, driven by white noise at the measured angle, gives the loop's stationary response
+to the hub encoder's quantisation (:func:`encoder_noise`): what the torque and its change per sample do
+on a real encoder (issue 19's figures), next to the poles.
+
 The robust ADRC's switching term -k sat(s/phi) is linear inside the boundary layer: -(Ks/phi) s, because
 k - Ks = beta epsilon |f_hat| + (beta - 1)|u_hat| vanishes at rest and enters only at second order. With
 phi = 0 (the paper's sign) there is no linearisation; :func:`relay_gain` explains the treatment.
@@ -33,7 +37,7 @@ from numpy.typing import NDArray
 
 from flexlink.control.eso import ESO
 from flexlink.control.laws import b_hat
-from flexlink.control.state_observer import StateObserver
+from flexlink.control.state_observer import SRV02_COUNTS, StateObserver
 from flexlink.errors import ParameterError
 from flexlink.model.arm import ArmModel, zoh
 
@@ -332,6 +336,47 @@ def relay_gain(loop: Loop, delay: int, r: float) -> Relay:
     return Relay(max(g_c / 2.0, lam), g_c, amp, freq, dominant, reach)
 
 
+@dataclass(frozen=True)
+class EncoderNoise:
+    """The loop's stationary response to the encoder (:func:`encoder_noise`): RMS of the commanded torque
+    [N m], of its change per sample [N m] and of the hub angle [rad], for ``counts`` per revolution."""
+
+    counts: int
+    torque_rms: float
+    torque_change_rms: float
+    hub_rms: float
+
+
+def encoder_noise(loop: Loop, delay: int, counts: int, g: float | None = None) -> EncoderNoise:
+    """The stable loop's response to white noise v_k of variance step^2/12 (step = 2 pi/counts) added to the
+    measured hub angle: the quantisation error of a hub that crosses counts between samples (at rest it is
+    constant, and slow motion makes it a sawtooth: there the figures bound the noise from above).
+
+    With S_k+1 = A S_k + E v_k (:meth:`Loop.matrix`; v_k enters z_k through Ly, hence c_k through Kz.Ly and,
+    without delay, x_k+1 through Bd), the stationary covariance solves Sigma = A Sigma A^T + var E E^T, and
+    c_k = a.S_k + E_c v_k (a: the row of c_k), c_k - c_k-1 = (a - e_c).S_k + E_c v_k, q_r,k = S_k[0]."""
+    nx, nz = 2 * loop.n, len(loop.observer[0])
+    A = loop.matrix(delay, 1.0, g)
+    ly = loop.observer[1].reshape(nz)
+    kz, _ = loop.law.gains(g)
+    E = np.zeros(len(A))
+    E[nx : nx + nz] = ly
+    E[nx + nz] = float(kz @ ly)
+    if delay == 0:  # the command acts at once: the noise reaches the plant in the same sample
+        E[:nx] = loop.Bd * E[nx + nz]
+    var = (2.0 * math.pi / counts) ** 2 / 12.0
+    sigma = scipy.linalg.solve_discrete_lyapunov(A, var * np.outer(E, E))
+    row = A[nx + nz]
+    change = row - np.eye(len(A))[nx + nz]
+    direct = E[nx + nz] ** 2 * var
+    return EncoderNoise(
+        counts=counts,
+        torque_rms=math.sqrt(float(row @ sigma @ row) + direct),
+        torque_change_rms=math.sqrt(float(change @ sigma @ change) + direct),
+        hub_rms=math.sqrt(float(sigma[0, 0])),
+    )
+
+
 def _assess(loop: Loop, delay: int, r: float) -> tuple[Array, Relay | None, bool]:
     """(A_cl, relay analysis or None, verdict): A_cl at the law's switching gain, or at the relay's g_eval.
 
@@ -398,6 +443,7 @@ class Certificate:
     b_model: float
     b_ratio_range: tuple[float, float] | None
     relay: Relay | None
+    noise: EncoderNoise | None  # None: not stable, no stationary response
 
     @property
     def b_ratio_search(self) -> tuple[float, float]:
@@ -421,6 +467,7 @@ class Certificate:
             "b_ratio_range": None if self.b_ratio_range is None else list(self.b_ratio_range),
             "b_ratio_search": list(self.b_ratio_search),
             "relay": None if self.relay is None else asdict(self.relay),
+            "encoder_noise": None if self.noise is None else asdict(self.noise),
             "poles": [p.to_json() for p in self.poles],
         }
 
@@ -462,6 +509,13 @@ class Certificate:
                 f"b/b_hat range: [{a:.4g}, {b:.4g}] around {self.b_model / self.b_hat:.4g} ({nominal}; "
                 f"searched [{lo:.3g}, {hi:.3g}])"
             )
+        if self.noise is not None:
+            n = self.noise
+            lines.append(
+                f"encoder noise ({n.counts} counts, white, step^2/12): torque RMS {n.torque_rms:.3g} N m, "
+                f"change per sample RMS {n.torque_change_rms:.3g} N m, "
+                f"hub angle RMS {n.hub_rms * 1e3:.3g} mrad"
+            )
         lines.append(f"verdict: {self.verdict}")
         return "\n".join(lines)
 
@@ -491,12 +545,15 @@ def certify(config: RunConfig, delay: int = 0) -> Certificate:
     such that every delay 0..N is stable (None if delay 0 is not). b/b_hat range: with the torque entering
     the plant scaled by r, the connected interval of stable r around 1 within R_SEARCH, at ``delay``,
     reported as b/b_hat = r b_model/b_hat (b_model = 1/M_r* of the arm, b_hat = the ESO's b0; None if
-    r = 1 is not stable). Raises ParameterError for a bad delay.
+    r = 1 is not stable). Encoder noise: :func:`encoder_noise` at ``delay`` for the run's encoder_counts
+    (the SRV02's 4096 when the run measures exactly). Raises ParameterError for a bad delay.
     """
     if isinstance(delay, bool) or not isinstance(delay, int) or not 0 <= delay <= 1000:
         raise ParameterError(f"delay: must be an integer number of samples in 0..1000, got {delay!r}")
     loop = build_loop(config)
     A, relay, stable = _assess(loop, delay, 1.0)
+    counts = config.sim["encoder_counts"] or SRV02_COUNTS
+    noise = encoder_noise(loop, delay, counts, None if relay is None else relay.g_eval) if stable else None
     rho = spectral_radius(A)
     pole_list = poles(A, loop.h, loop.labels(delay))
     margin = None
@@ -533,4 +590,5 @@ def certify(config: RunConfig, delay: int = 0) -> Certificate:
         b_model=model_b,
         b_ratio_range=b_range,
         relay=relay,
+        noise=noise,
     )
