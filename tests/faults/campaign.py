@@ -21,6 +21,7 @@ import os
 import re
 import shutil
 import signal
+import statistics
 import struct
 import subprocess
 import sys
@@ -410,6 +411,55 @@ for _t in (0.05, 0.5, 5.0):
     )(lambda t=_t: _rig_case("SIGSTOP", t))
 
 
+READER_STOPS, READER_STOP_S = 20, 0.3
+
+
+@case(
+    "processes",
+    f"virtual rig: a `topic echo` of the bridge's status stopped {READER_STOPS} times for "
+    f"{READER_STOP_S:g} s (Ctrl-Z, a debugger)",
+    "the bridge never waits for a reader: no gap in its recorded statuses beyond 10 board periods, no fault "
+    "latched, run completes (exit 0)",
+    injected=READER_STOPS,
+)
+def _stopped_reader() -> Outcome:
+    """A reader process stopped while it holds the mutex of its shared-memory port stalls a Fast DDS writer
+    until it resumes (flexlink_hw.bridge_node: PROCESS_ENV): the bridge's writes must not wait for it."""
+    import numpy as np
+
+    with recorded("virtual_robust_adrc", "--duration", "20") as (env, g, bag):
+        g.until("armed")
+        echo = subprocess.Popen([FLEXLINK, "topic", "echo", "/hardware_bridge/status"], env=env,
+                                stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+        try:
+            assert echo.stdout is not None
+            echo.stdout.readline()  # matched and receiving
+            drain = threading.Thread(target=echo.stdout.read, daemon=True)  # a stopped reader's pipe
+            drain.start()
+            first = time.time_ns()  # the statuses' stamps are system time
+            for _ in range(READER_STOPS):
+                echo.send_signal(signal.SIGSTOP)
+                time.sleep(READER_STOP_S)
+                echo.send_signal(signal.SIGCONT)
+                time.sleep(0.2)
+            last = time.time_ns()
+        finally:
+            echo.kill()
+            echo.wait()
+        code = g.finish()
+        st = bridge_statuses(bag)
+    stamps = np.array([m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in st])
+    during = stamps[(stamps >= first) & (stamps <= last)] * 1e-9  # the run's end has a gap of its own
+    gap = float(np.max(np.diff(during))) if len(during) > 1 else math.inf
+    faults = sorted({m.fault for m in st if m.fault})
+    return Outcome(
+        f"exit {code}; {len(during)} statuses while the reader was stopped and resumed, the longest gap "
+        f"{gap * 1e3:.1f} ms; faults: {'; '.join(faults) or 'none'}",
+        code == 0 and gap <= 0.010 and not faults,
+        {"longest_gap_s": gap},
+    )
+
+
 @case(
     "processes",
     "virtual rig: the rig container (bridge and control) SIGKILLed mid-move",
@@ -679,7 +729,10 @@ def _rig_hostile() -> Outcome:
 
 
 FLOOD_RATE = 1000.0  # Hz: the flood whose cost is judged (issue 14's goal: one foreign publisher at 1 kHz)
-FLOOD_COST = 0.005  # of the deadlines, against the quiet run of the same pair
+FLOOD_COST = 0.005  # of the deadlines: the median over FLOOD_PAIRS of the cost against the pair's quiet run
+# one pair per topic judged one 10 s run against another: a single hiccup of the machine (60 ms of misses
+# in either run) decided the verdict (campaign of 34c13b6: torque_command 0.0104, 0.0000-0.0007 elsewhere)
+FLOOD_PAIRS = 3
 
 
 def _hit_rate(flood: str | None) -> float:
@@ -698,19 +751,21 @@ def _hit_rate(flood: str | None) -> float:
 @case(
     "messages",
     f"sim realtime: the cost of a flood: each input flooded with its garbage at {FLOOD_RATE:g} Hz for the "
-    "whole run, each run paired with a quiet one",
-    f"the loop loses <= {FLOOD_COST:g} of its deadlines against the quiet run of its pair",
-    injected=len(HOSTILE),
+    f"whole run, {FLOOD_PAIRS} runs each, each paired with a quiet one",
+    f"the loop loses <= {FLOOD_COST:g} of its deadlines against the quiet run of its pair (median of the "
+    "pairs)",
+    injected=len(HOSTILE) * FLOOD_PAIRS,
 )
 def _flood_cost() -> Outcome:
     costs, rates = {}, {}
     for topic in HOSTILE:
-        quiet, flooded = _hit_rate(None), _hit_rate(topic)  # alternated: the pair shares the hour
-        costs[topic], rates[topic] = quiet - flooded, (quiet, flooded)
+        pairs = [(_hit_rate(None), _hit_rate(topic)) for _ in range(FLOOD_PAIRS)]  # alternated: a pair
+        costs[topic] = statistics.median(quiet - flooded for quiet, flooded in pairs)  # shares the hour
+        rates[topic] = pairs
     worst = max(costs.values())
     return Outcome(
-        "; ".join(f"{t}: hit {rates[t][1]:.4f} vs quiet {rates[t][0]:.4f} (cost {costs[t]:+.4f})"
-                  for t in HOSTILE),
+        "; ".join(f"{t}: median cost {costs[t]:+.4f} (hit flooded vs quiet: "
+                  + ", ".join(f"{f:.4f} vs {q:.4f}" for q, f in rates[t]) + ")" for t in HOSTILE),
         worst <= FLOOD_COST,
         {"cost": costs, "hit_rates": rates},
     )
