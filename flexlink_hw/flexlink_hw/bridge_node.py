@@ -25,8 +25,6 @@ What the loop thread needs, so that nothing else in the process delays a write p
   (``executor_priority``, applied by flexlink.ros.node_main in a process of its own; the shipped rig
   graph's container says the same: ``containers: rig: thread_priority: 49``, the loop thread 50). A
   preempted executor holds the GIL the loop waits for;
-- no write that waits for another process: Fast DDS's shared-memory transport locks a mutex in each
-  reader's process, so the bridge's process uses UDP only (``BridgeNode.PROCESS_ENV``);
 - nothing that can block or take milliseconds in the loop itself: its log lines (a state change: armed,
   a timeout, a fault) are queued and said by the executor thread (a guard condition), and the ESO in the
   same process discretizes a gap in closed form (flexlink.control.eso), not with scipy.
@@ -122,15 +120,6 @@ READ_ONLY = tuple(s.name for s in BRIDGE_PARAMS if s.name not in RUNTIME)
 
 
 class BridgeNode(Node):
-    # No shared-memory transport in the bridge's process (flexlink.ros.node_main.process_env; module
-    # docstring: what the loop thread needs). With Fast DDS's, every write locks a mutex inside each
-    # reader process's port (2.14 SharedMemGlobal::Port::try_push): a reader stopped while holding it
-    # (SIGSTOP, Ctrl-Z on a `topic echo`, a debugger) stalls every write of this process until it resumes,
-    # up to 1 s. Measured: the controller SIGSTOPped 50 ms, the loop went 52 ms without a write and the
-    # board watchdog latched (2 of 5 runs). Over UDP a stopped reader loses datagrams instead. A pair of
-    # participants uses shared memory only when both offer it, so this process decides for all its pairs.
-    PROCESS_ENV = {"FASTDDS_BUILTIN_TRANSPORTS": "UDPv4"}
-
     def __init__(self, **kwargs) -> None:
         super().__init__("hardware_bridge", **kwargs)
         self.p = declare_specs(self, BRIDGE_PARAMS, read_only=READ_ONLY, check=_check, apply=self._apply)

@@ -424,7 +424,8 @@ READER_STOPS, READER_STOP_S = 20, 0.3
 )
 def _stopped_reader() -> Outcome:
     """A reader process stopped while it holds the mutex of its shared-memory port stalls a Fast DDS writer
-    until it resumes (flexlink_hw.bridge_node: PROCESS_ENV): the bridge's writes must not wait for it."""
+    until it resumes (Fast DDS 2.14 SharedMemGlobal::Port::try_push): the bridge's writes must not wait for
+    it. Open: measured 308 ms without a write and a latched watchdog fault in one of two runs."""
     import numpy as np
 
     with recorded("virtual_robust_adrc", "--duration", "20") as (env, g, bag):

@@ -18,7 +18,7 @@ import os
 import sys
 import time
 import traceback
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import rclpy
@@ -91,22 +91,13 @@ def executor_settings(realtime: RealtimeSettings, nodes: Sequence[Node]) -> Real
     return dataclasses.replace(realtime, thread_priority=wanted)
 
 
-def process_env(node_classes: Sequence[Any]) -> dict[str, str]:
-    """What node classes need of their process's environment before the middleware starts: the union of
-    their ``PROCESS_ENV`` (the hardware bridge: no shared-memory transport, flexlink_hw.bridge_node)."""
-    env: dict[str, str] = {}
-    for cls in node_classes:
-        env.update(getattr(cls, "PROCESS_ENV", {}))
-    return env
-
-
 def run_node(node_factory: Callable[[], Node], args: Sequence[str] | None = None) -> int:
     """Run one node in its own process until shutdown and return the exit code (see :func:`run_nodes`)."""
-    return run_nodes([node_factory], args, env=process_env([node_factory]))
+    return run_nodes([node_factory], args)
 
 
 def run_nodes(node_factories: Sequence[Callable[[], Node]], args: Sequence[str] | None = None,
-              realtime: RealtimeSettings = NORMAL, env: Mapping[str, str] | None = None) -> int:
+              realtime: RealtimeSettings = NORMAL) -> int:
     """Run nodes in this process, on one :class:`~flexlink.ros.executor.LeanExecutor`, until shutdown;
     return the exit code.
 
@@ -116,12 +107,8 @@ def run_nodes(node_factories: Sequence[Callable[[], Node]], args: Sequence[str] 
     A node with a ``stop()`` method is stopped right after spinning ends, before anything that can wait
     (the hardware bridge puts its output to 0 V there). A callback that raises ends the process with exit 1
     and the traceback, naming the node (:class:`~flexlink.ros.executor.CallbackError`). ``realtime`` settings
-    apply to the executor (calling) thread once the nodes exist, with at least the priority a node asks
-    for (:func:`executor_settings`); what cannot be applied is one warning. ``env`` (:func:`process_env`)
-    is set before the middleware starts, where the process's environment does not already say otherwise.
+    apply to the executor (calling) thread once the nodes exist; what cannot be applied is one warning.
     """
-    for name, value in (env or {}).items():
-        os.environ.setdefault(name, value)
     rclpy.init(args=list(sys.argv if args is None else args), signal_handler_options=SignalHandlerOptions.NO)
     install_signal_handlers()  # whatever was inherited (flexlink.proc)
     die_with_parent()  # started by the launcher: end with it, however it died
