@@ -682,6 +682,8 @@ def main(argv: list[str]) -> int:
     unknown = [n for n in args.names if n not in BENCHMARKS]
     if unknown:
         parser.error(f"unknown benchmark(s) {', '.join(unknown)}; known: {', '.join(BENCHMARKS)}")
+    if args.write is not None and "soak" not in (args.names or BENCHMARKS):
+        parser.error("--write: only the soak writes a section; name it: run.py soak --write FILE")
     # an isolated domain and localhost discovery, as the tests use: no other graph is measured by mistake
     os.environ.setdefault("ROS_DOMAIN_ID", "91")
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
