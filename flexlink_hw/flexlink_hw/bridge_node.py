@@ -25,6 +25,9 @@ What the loop thread needs, so that nothing else in the process delays a write p
   (``executor_priority``, applied by flexlink.ros.node_main in a process of its own; the shipped rig
   graph's container says the same: ``containers: rig: thread_priority: 49``, the loop thread 50). A
   preempted executor holds the GIL the loop waits for;
+- no write that waits for another process: with Fast DDS's shared-memory transport a reader process stopped
+  at the wrong instant (Ctrl-Z on a ``topic echo``, a SIGSTOPped controller) stalls every write to it, so
+  the bridge's process uses DDS over UDP only (``DDS_UDP_ONLY``, flexlink.ros.transport);
 - nothing that can block or take milliseconds in the loop itself: its log lines (a state change: armed,
   a timeout, a fault) are queued and said by the executor thread (a guard condition), and the ESO in the
   same process discretizes a gap in closed form (flexlink.control.eso), not with scipy.
@@ -120,6 +123,9 @@ READ_ONLY = tuple(s.name for s in BRIDGE_PARAMS if s.name not in RUNTIME)
 
 
 class BridgeNode(Node):
+    # its process's DDS over UDP only (flexlink.ros.transport; module docstring: what the loop thread needs)
+    DDS_UDP_ONLY = True
+
     def __init__(self, **kwargs) -> None:
         super().__init__("hardware_bridge", **kwargs)
         self.p = declare_specs(self, BRIDGE_PARAMS, read_only=READ_ONLY, check=_check, apply=self._apply)

@@ -425,7 +425,8 @@ READER_STOPS, READER_STOP_S = 20, 0.3
 def _stopped_reader() -> Outcome:
     """A reader process stopped while it holds the mutex of its shared-memory port stalls a Fast DDS writer
     until it resumes (Fast DDS 2.14 SharedMemGlobal::Port::try_push): the bridge's writes must not wait for
-    it. Open: measured 308 ms without a write and a latched watchdog fault in one of two runs."""
+    it, so its process uses DDS over UDP only (flexlink.ros.transport). Before that: 308 ms without a write
+    and a latched watchdog fault in one of two runs."""
     import numpy as np
 
     with recorded("virtual_robust_adrc", "--duration", "20") as (env, g, bag):

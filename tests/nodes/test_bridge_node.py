@@ -382,3 +382,24 @@ def test_run_alone_its_executor_thread_runs_at_fifo_just_below_the_loop_thread(r
     assert policies[pid] == (os.SCHED_FIFO, 29), policies  # the main thread: the executor's
     assert list(policies.values()).count((os.SCHED_FIFO, 30)) == 1, policies  # the loop thread
     assert proc.stop() == 0
+
+
+def _shared_memory_maps(pid: int) -> list[str]:
+    """Fast DDS shared-memory segments and port locks (fastrtps_*, fast_datasharing*) mapped into ``pid``."""
+    with open(f"/proc/{pid}/maps") as f:
+        return sorted({line.split()[-1] for line in f if "/dev/shm/fast" in line})
+
+
+def test_its_process_talks_dds_over_udp_only_and_still_meets_localhost_participants(ros):
+    """No write that waits for another process (flexlink.ros.transport): under the tests' LOCALHOST range,
+    where rmw_fastrtps adds shared memory itself, the bridge's process maps no Fast DDS shared memory, and
+    its topics reach this (shared-memory) process and its parameter service answers it. A node without
+    DDS_UDP_ONLY, run the same way, does map it: the check sees what it looks for."""
+    status = ros.recorder(BridgeStatus, "hardware_bridge/status")
+    proc = ros.start("flexlink_hw", "hardware_bridge", "-p", "min_subscribers:=0")
+    ros.wait_for(lambda: len(status) > 10, what="bridge statuses over UDP")
+    assert _shared_memory_maps(proc.popen.pid) == []
+    assert ros.get_param("hardware_bridge", "min_subscribers") == 0
+    trajectory = ros.start("flexlink_control", "trajectory")
+    ros.wait_for(lambda: _shared_memory_maps(trajectory.popen.pid), what="the trajectory's shared memory")
+    assert proc.stop() == 0 and trajectory.stop() == 0

@@ -27,7 +27,7 @@ from rclpy.node import Node
 
 from flexlink.errors import FlexlinkError, ParameterError
 from flexlink.params import validate
-from flexlink.ros.node_main import run_nodes
+from flexlink.ros.node_main import run_nodes, udp_only
 from flexlink.rt import RT_PARAMS, RealtimeSettings
 
 GROUP = "flexlink.components"
@@ -94,12 +94,12 @@ def main(argv: Sequence[str] | None = None) -> int:
                                                             "cpu_affinity": args.cpu_affinity,
                                                             "lock_memory": args.lock_memory}))
         components = [Component.parse(a) for a in args.components]
-        factories = [partial(_construct, c.name, component_class(c.package, c.executable))
-                     for c in components]
+        classes = [component_class(c.package, c.executable) for c in components]
     except (ComponentError, ParameterError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
-    return run_nodes(factories, argv, settings)
+    factories = [partial(_construct, c.name, cls) for c, cls in zip(components, classes, strict=True)]
+    return run_nodes(factories, argv, settings, udp=udp_only(classes))
 
 
 if __name__ == "__main__":

@@ -31,6 +31,7 @@ from rclpy.signals import SignalHandlerOptions
 from flexlink.errors import FlexlinkError, ParameterError
 from flexlink.proc import die_with_parent, install_signal_handlers, parent_died, stop_requested
 from flexlink.ros.executor import CallbackError, LeanExecutor
+from flexlink.ros.transport import apply_udp_only
 from flexlink.rt import NORMAL, RealtimeSettings, apply_realtime, problems_message
 from flexlink.tap import TAP_ENV
 
@@ -91,13 +92,19 @@ def executor_settings(realtime: RealtimeSettings, nodes: Sequence[Node]) -> Real
     return dataclasses.replace(realtime, thread_priority=wanted)
 
 
+def udp_only(node_classes: Sequence[Any]) -> bool:
+    """Whether a process holding these node classes must use DDS over UDP only: a class says so with
+    ``DDS_UDP_ONLY = True`` (the hardware bridge; flexlink.ros.transport)."""
+    return any(getattr(cls, "DDS_UDP_ONLY", False) for cls in node_classes)
+
+
 def run_node(node_factory: Callable[[], Node], args: Sequence[str] | None = None) -> int:
     """Run one node in its own process until shutdown and return the exit code (see :func:`run_nodes`)."""
-    return run_nodes([node_factory], args)
+    return run_nodes([node_factory], args, udp=udp_only([node_factory]))
 
 
 def run_nodes(node_factories: Sequence[Callable[[], Node]], args: Sequence[str] | None = None,
-              realtime: RealtimeSettings = NORMAL) -> int:
+              realtime: RealtimeSettings = NORMAL, udp: bool = False) -> int:
     """Run nodes in this process, on one :class:`~flexlink.ros.executor.LeanExecutor`, until shutdown;
     return the exit code.
 
@@ -108,7 +115,11 @@ def run_nodes(node_factories: Sequence[Callable[[], Node]], args: Sequence[str] 
     (the hardware bridge puts its output to 0 V there). A callback that raises ends the process with exit 1
     and the traceback, naming the node (:class:`~flexlink.ros.executor.CallbackError`). ``realtime`` settings
     apply to the executor (calling) thread once the nodes exist; what cannot be applied is one warning.
+    ``udp`` makes the process's DDS participant use UDP only (:func:`flexlink.ros.transport.apply_udp_only`,
+    before the middleware starts).
     """
+    if udp and (warning := apply_udp_only()):
+        print(f"warning: {warning}", file=sys.stderr)
     rclpy.init(args=list(sys.argv if args is None else args), signal_handler_options=SignalHandlerOptions.NO)
     install_signal_handlers()  # whatever was inherited (flexlink.proc)
     die_with_parent()  # started by the launcher: end with it, however it died
