@@ -57,7 +57,7 @@ from flexlink.control.laws import (
 from flexlink.control.rejoin import Rejoin
 from flexlink.control.state_observer import StateObserver
 from flexlink.errors import ControlError
-from flexlink.model.arm import ARM_PARAMS, ArmModel, ArmParameters
+from flexlink.model.arm import ArmModel, model_of, model_params
 from flexlink.params import ParamSpec
 from flexlink.ros.convert import (
     JointSample,
@@ -103,8 +103,7 @@ CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("stale_timeout", 0.05, "a needed input older than this makes the controller command zero "
               "torque (keep it several control periods long)", "s", low=0.0, low_open=True),
     MAX_GAP,
-    *(dataclasses.replace(s, name=f"model.{s.name}", description=f"controller's arm model: {s.description}")
-      for s in ARM_PARAMS),
+    *model_params("controller's"),
 )
 READ_ONLY = ("model.modes", "h")
 OBSERVER_RESTART = 100  # periods: a longer gap restarts computed torque's state observer
@@ -115,10 +114,6 @@ REJOIN_NOTICE = 1e-3  # rad: a first command further off the reference rejoins i
 def law_values(law: str, values: dict) -> dict:
     """Core parameters of ``law`` from the node's values (ROS names)."""
     return {s.name: values[ROS_NAME.get(s.name, s.name)] for s in LAW_PARAMS[law]}
-
-
-def _arm(values: dict) -> ArmParameters:
-    return ArmParameters.from_values(**{s.name: values[f"model.{s.name}"] for s in ARM_PARAMS})
 
 
 _LAW_NAMES_ROS = {law: frozenset(ROS_NAME.get(s.name, s.name) for s in LAW_PARAMS[law]) for law in LAW_NAMES}
@@ -132,7 +127,7 @@ def _check(changes: dict, values: dict) -> None:
         if not _LAW_NAMES_ROS[law].isdisjoint(changes):
             check_law_params(law, law_values(law, values))
     if any(name.startswith("model.") for name in changes):
-        _arm(values)
+        model_of(values)
 
 
 def _needed_inputs(law: Law) -> tuple[str, ...]:
@@ -149,7 +144,7 @@ class ControllerNode(Node):
         super().__init__("controller", **kwargs)
         self.p = declare_specs(self, CONTROLLER_PARAMS, read_only=READ_ONLY, check=_check,
                                apply=self._apply)
-        self._basis = _arm(self.p)
+        self._basis = model_of(self.p)
         self.model = ArmModel(self._basis)
         self.model.hub_dynamics([0.0] * self.model.n, [0.0] * self.model.n)  # compile before time starts
         self.law: Law = self._make_law(dict(self.p), self.model)
@@ -190,7 +185,7 @@ class ControllerNode(Node):
         self._rejoin.duration = merged["rejoin_time"]
         model = self.model
         if any(name.startswith("model.") for name in changes):
-            model = ArmModel(_arm(merged), basis=self._basis)
+            model = ArmModel(model_of(merged), basis=self._basis)
         if model is self.model and merged["law"] == self.law.name:
             # a gain retuned, in place: no rebuild per set, and a hand-over under way goes on
             self.law.set_params(**{k: v for k, v in law_values(self.law.name, merged).items()

@@ -29,6 +29,11 @@ Bad input: a JointState with wrong names or lengths, non-finite values or a stam
 one is rejected (counted, throttled warning; the estimate is unchanged and nothing is published). A
 repeated stamp (the plant repeats state 0 until the loop closes) re-publishes the estimate of that stamp.
 ``omega0`` and ``b0`` retune bumplessly (the state is kept) from the next sample; ``h`` is fixed.
+
+The modes' pull (``observer_modes`` > 0, flexlink.control.eso): the observer computes the pull of the lowest
+``observer_modes`` modes on the hub from each sample's modal coordinates and rates (joint_states: the
+plant's, or the bridge's modal observer) with the arm model ``model.*``, which should be the controller's;
+``observer_modes`` and ``model.*`` (but ``model.modes``) retune bumplessly too (f_hat continues).
 """
 
 from __future__ import annotations
@@ -39,6 +44,8 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from flexlink.control import ESO, ESO_PARAMS
+from flexlink.control.eso import modal_pull
+from flexlink.model.arm import ArmModel, model_of, model_params
 from flexlink.ros.convert import JointSample, MessageError, eso_estimate, joint_sample, seconds_to_ns
 from flexlink.ros.node_main import run_node
 from flexlink.ros.params import declare_specs
@@ -46,8 +53,8 @@ from flexlink.ros.qos import CONTROL_QOS, INPUT_QOS
 from flexlink.timeline import MAX_GAP, Refusals, TimeLine
 from flexlink_msgs.msg import EsoEstimate
 
-NODE_PARAMS = (MAX_GAP,)
-READ_ONLY = ("h",)
+NODE_PARAMS = (MAX_GAP, *model_params("observer's (observer_modes > 0)"))
+READ_ONLY = ("h", "model.modes")
 RESTART_GAP = 1.0  # s: a confirmed gap longer than this restarts the observer at the measured angle
 # rad/s: faster than the hub can turn (the SRV02 at 6 V without load turns about 10 rad/s): two samples whose
 # angles differ by more than this in their stamps' difference are not of one arm
@@ -62,10 +69,19 @@ GATE_LOCKOUT = 50  # samples refused in a row by the gate (stale_timeout's 50 ms
 SETTLE = 8.0
 
 
+def _check(changes: dict, values: dict) -> None:
+    """The arm model and its number of modes, for observer_modes (a refusal says why; nothing changes)."""
+    if "observer_modes" in changes or any(name.startswith("model.") for name in changes):
+        modal_pull(ArmModel(model_of(values)), values["observer_modes"])
+
+
 class EsoNode(Node):
     def __init__(self, **kwargs) -> None:
         super().__init__("eso", **kwargs)
-        self.p = declare_specs(self, ESO_PARAMS + NODE_PARAMS, read_only=READ_ONLY, apply=self._retune)
+        self.p = declare_specs(self, ESO_PARAMS + NODE_PARAMS, read_only=READ_ONLY, check=_check,
+                               apply=self._retune)
+        self._basis = model_of(self.p)
+        self._pull = modal_pull(ArmModel(self._basis), self.p["observer_modes"])
         self.eso: ESO | None = None
         self._refusals = Refusals(self.get_logger().warning, "joint_states")
         self.gaps = 0  # samples that came more than one period after the last
@@ -83,13 +99,17 @@ class EsoNode(Node):
         self._pub = self.create_publisher(EsoEstimate, "eso/estimate", CONTROL_QOS)
         self._state_sub = self.create_subscription(JointState, "joint_states", self._on_state, INPUT_QOS)
         self.sources = 0  # joint_states publishers matched, counted at each sample
+        modes = self.p["observer_modes"]
+        pull = f"the pull of {modes} mode(s) from the model" if self._pull else "f estimated"
         self.get_logger().info(f"ESO omega0 = {self.p['omega0']:g} rad/s, b0 = {self.p['b0']:g}, h = "
-                               f"{self.p['h']:g} s; starts at the first joint_states' hub angle")
+                               f"{self.p['h']:g} s, {pull}; starts at the first joint_states' hub angle")
 
     def _retune(self, changes: dict, merged: dict) -> None:
         self._line.max_gap_ns = seconds_to_ns(merged["max_gap"])
+        if "observer_modes" in changes or any(name.startswith("model.") for name in changes):
+            self._pull = modal_pull(ArmModel(model_of(merged), basis=self._basis), merged["observer_modes"])
         if self.eso is not None:
-            self.eso.retune(omega0=merged["omega0"], b0=merged["b0"])
+            self.eso.retune(omega0=merged["omega0"], b0=merged["b0"], pull=self._pull)
 
     def _count_sources(self) -> None:
         """Say a second joint_states publisher once, when it is seen (its samples are gated, _fits)."""
@@ -161,11 +181,11 @@ class EsoNode(Node):
         k = round((s.ns - self._origin_ns) / self._h_ns)
         periods = max(1, k - self._k)
         if self.eso is None:
-            self.eso = ESO(self.p["omega0"], self.p["b0"], self.p["h"], x1=s.q[0])
+            self.eso = ESO(self.p["omega0"], self.p["b0"], self.p["h"], x1=s.q[0], pull=self._pull)
             self._origin_ns, self._k, k, periods, self._used = s.ns, -1, 0, 1, 0
         self._k = max(k, self._k + 1)
         self.gaps += periods > 1
-        est = self.eso.update(s.q[0], s.tau, periods)
+        est = self.eso.update(s.q[0], s.tau, periods, s.q, s.dq)
         self._last, self._last_ns = eso_estimate(s.ns, est, self.eso.omega0, self.eso.b0), s.ns
         self._used, self._last_q = self._used + 1, s.q[0]
         self._pub.publish(self._last)

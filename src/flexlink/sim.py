@@ -3,7 +3,8 @@
 One control period of h seconds (default 1 ms, the paper's and the rig's rate):
 
     y_k      = Q(q_r(t_k) + noise)                   encoder reading (Q: rounding to the encoder's step)
-    est_k    = ESO.update(y_k, tau_{k-1})           current-observer form, fed the applied torque
+    est_k    = ESO.update(y_k, tau_{k-1}, q_k, dq_k) current-observer form, fed the applied torque (and,
+                                                     with observer_modes, the modes' measured state)
     ref_k    = trajectory.sample(t_k)
     tau_k    = law.compute(ref_k, est_k, q_k, dq_k)  saturated; q_k = [y_k, q_f], what joint_states carries
     x_{k+1}  = plant.advance(tau_k, d_k)             torque held over the period, d_k = sigma_d randn
@@ -24,6 +25,7 @@ from numpy.typing import NDArray
 
 from flexlink import metrics
 from flexlink.control import ESO, ESO_PARAMS, make_law
+from flexlink.control.eso import modal_pull
 from flexlink.control.laws import CORE_NAMES, LAW_NAMES, LAW_PARAMS, b_hat, check_law_params, public_name
 from flexlink.control.presets import PRESETS
 from flexlink.control.state_observer import StateObserver
@@ -183,7 +185,8 @@ def simulate(config: RunConfig, progress: Callable[[float], None] | None = None)
     )
     traj = make_trajectory(**config.trajectory)
     b0 = config.eso["b0"]
-    eso = ESO(config.eso["omega0"], b0, h, x1=float(plant.q[0]))
+    eso = ESO(config.eso["omega0"], b0, h, x1=float(plant.q[0]),
+              pull=modal_pull(plant.model, config.eso["observer_modes"]))
     rng = np.random.default_rng(sim["seed"])
     # plain floats: numpy scalars in the per-sample arithmetic cost more than the observer update
     disturbance = (sim["disturbance_std"] * rng.standard_normal(steps)).tolist()
@@ -205,7 +208,7 @@ def simulate(config: RunConfig, progress: Callable[[float], None] | None = None)
         x = plant.x.tolist()  # floats: numpy scalars in the law's arithmetic cost more than the law
         q = x[:n]
         q[0] = hub_measurement(x[0], noise[k], counts)
-        e = eso.update(q[0], u_prev)
+        e = eso.update(q[0], u_prev, 1, q, x[n:])
         r = traj.sample(k * h)
         if observer is None:
             out = law.compute(r, e, q, x[n:])

@@ -222,3 +222,42 @@ def test_a_hub_already_turning_when_the_observer_starts_is_not_refused_as_anothe
         ros.wait_for(lambda k=k: len(estimates) + node.rejected > k, what=f"sample {k} judged")
     assert node.rejected == 0 and len(estimates) == 60
     assert estimates.snapshot()[-1].x2_hat == pytest.approx(speed, rel=0.01)
+
+
+def test_with_observer_modes_the_estimate_is_the_core_eso_with_the_models_pull(ros):
+    """observer_modes (flexlink.control.eso): the node computes the first mode's pull with its model.* arm
+    and the sample's modal coordinates; its estimates equal the core ESO's with modal_pull of that arm, and
+    switching the pull off at run time keeps f_hat continuous."""
+    from flexlink.control.eso import modal_pull
+    from flexlink.model.arm import TABLE_I, ArmModel
+
+    estimates = ros.recorder(EsoEstimate, "eso/estimate")
+    pub = ros.publisher(JointState, "joint_states")
+    ros.node(EsoNode, observer_modes=1, omega0=50.0, **{"model.Mc": 1.0})
+    ros.wait_for(lambda: pub.get_subscription_count() >= 1 and estimates.sub.get_publisher_count() >= 1,
+                 what="the eso connected")
+    pull = modal_pull(ArmModel(TABLE_I.replace(Mc=1.0)), 1)
+    assert pull[0] != 0.0 and not any(pull[1:])
+    core = ESO(50.0, DEFAULTS["b0"], DEFAULTS["h"], x1=0.01, pull=pull)
+    for k in range(6):
+        q, dq = [0.01 + 1e-4 * k, 1e-3 * math.sin(k), 2e-5 * k], [0.1, 1e-2 * math.cos(k), 0.0]
+        pub.publish(joint_state(k * 1_000_000, NAMES, q, dq, 0.05 * k))
+        ros.wait_for(lambda n=k + 1: len(estimates) >= n, what=f"estimate {k + 1}")
+        est = estimates.snapshot()[k]
+        assert (est.x1_hat, est.x2_hat, est.f_hat) == pytest.approx(core.update(q[0], 0.05 * k, 1, q, dq),
+                                                                   rel=1e-12, abs=1e-12)
+    before = core.state[2]
+    assert ros.set_param("eso", "observer_modes", 0).successful
+    q, dq = [0.0106, 0.0, 0.0], [0.1, 0.0, 0.0]
+    pub.publish(joint_state(6_000_000, NAMES, q, dq, 0.3))
+    ros.wait_for(lambda: len(estimates) >= 7, what="the estimate after the switch")
+    core.retune(pull=())
+    assert core.state[2] == pytest.approx(before, rel=1e-12)  # f_hat continued through the switch
+    assert estimates.snapshot()[6].f_hat == pytest.approx(core.update(q[0], 0.3, 1, q, dq)[2], rel=1e-12)
+
+
+def test_observer_modes_beyond_the_models_modes_is_refused_with_the_reason(ros):
+    ros.node(EsoNode)
+    result = ros.set_param("eso", "observer_modes", 3)
+    assert not result.successful and "has 2 modes" in result.reason
+    assert ros.get_param("eso", "observer_modes") == 0

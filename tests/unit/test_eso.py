@@ -221,3 +221,74 @@ def test_a_gap_is_one_long_sample_and_stays_stable_where_the_one_period_gain_div
     assert max(abs(np.linalg.eigvals(one))) > 10  # predicting 50 periods, correcting with one period's gain
     with pytest.raises(ControlError, match="periods must be an integer >= 1"):
         ESO(omega0, b0, h).update(0.0, 0.0, periods=0)
+
+
+# --- the modes' pull (observer_modes) ------------------------------------------------------------------
+
+def _hub_row(model):
+    """The hub row of M0^-1 (f - K q - D dq), derived here from the mass, stiffness and damping blocks."""
+    n = model.n
+    M_inv = np.linalg.inv(model.mass_matrix(np.zeros(n)))
+    return -(M_inv[0, 1:] @ model.K_ff), -(M_inv[0, 1:] @ model.D_ff), M_inv[0, 0]
+
+
+@pytest.mark.parametrize("zeta", [0.0, 0.03])
+def test_modal_pull_is_the_hub_row_of_the_arm_at_rest_for_the_lowest_modes(zeta):
+    from flexlink.control.eso import modal_pull
+    from flexlink.model.arm import TABLE_I, ArmModel
+
+    model = ArmModel(TABLE_I.replace(zeta=zeta))
+    p_q, p_dq, b = _hub_row(model)
+    assert b == pytest.approx(1.0 / model.M_r_star, rel=1e-12)  # the Schur complement: the ESO's b
+    np.testing.assert_allclose(modal_pull(model, 2), [*p_q, *p_dq], rtol=1e-12)
+    assert modal_pull(model, 1) == pytest.approx([p_q[0], 0.0, p_dq[0], 0.0], rel=1e-12)
+    assert not any(modal_pull(model, 0))
+    with pytest.raises(ParameterError, match="has 2 modes"):
+        modal_pull(model, 3)
+
+
+def test_with_the_pull_as_input_x3_is_only_what_the_model_misses():
+    """A hub driven by a known modal pull p(t) (a 10 rad/s sine of 50 rad/s^2) and a constant disturbance
+    of 2 rad/s^2: the ESO with the pull returns f_hat = x3 + p with x3 -> 2, and at omega0 = 20 its f_hat
+    error is a small fraction of the paper's ESO's, which must track the sine in f."""
+    h, b0, omega0, c = 1e-3, 40.0, 20.0, 50.0
+    plain, modal = ESO(omega0, b0, h), ESO(omega0, b0, h, pull=(c, 0.0))
+    x, v, errs = 0.0, 0.0, {"plain": [], "modal": []}
+    for k in range(6000):
+        t = k * h
+        q_f = math.sin(10.0 * t)  # the measured modal coordinate: the pull is c q_f
+        f = c * q_f + 2.0
+        if k > 3000:
+            errs["plain"].append(plain.update(x, 0.0)[2] - f)
+            errs["modal"].append(modal.update(x, 0.0, 1, (x, q_f), (v, 0.0))[2] - f)
+        else:
+            plain.update(x, 0.0)
+            modal.update(x, 0.0, 1, (x, q_f), (v, 0.0))
+        # the hub over the next period under the acceleration f held (the pull's own ZOH)
+        x, v = x + v * h + 0.5 * f * h * h, v + f * h
+    rms = {k: math.sqrt(sum(e * e for e in es) / len(es)) for k, es in errs.items()}
+    assert modal.state[2] - c * q_f == pytest.approx(2.0, abs=0.05)  # x3 = f_hat - p
+    assert rms["modal"] < 0.05 * rms["plain"], rms
+
+
+def test_the_pull_needs_finite_modal_coordinates_and_a_refusal_changes_nothing():
+    eso = ESO(50.0, 40.0, 1e-3, pull=(100.0, 0.0, 1.0, 0.0))
+    eso.update(0.0, 0.0, 1, (0.0, 1e-3, 0.0), (0.0, 0.0, 0.0))
+    before = eso.state
+    for q, dq in [((0.0, math.nan, 0.0), (0.0, 0.0, 0.0)), ((0.0, 1e-3), (0.0, 0.0)), (None, None),
+                  ((0.0, 1e-3, 0.0), (0.0, 0.0))]:
+        with pytest.raises(ControlError, match="coordinates q and rates dq"):
+            eso.update(1e-4, 0.1, 1, q, dq)
+        assert eso.state == before
+
+
+def test_retuning_the_pull_keeps_f_hat_continuous():
+    eso = ESO(50.0, 40.0, 1e-3, pull=(100.0, 0.0))
+    eso.update(0.0, 0.1, 1, (0.0, 2e-3), (0.0, 0.0))
+    f_hat = eso.state[2]
+    for pull in [(), (300.0, 5.0), (100.0, 0.0)]:
+        eso.retune(pull=pull)
+        assert eso.state[2] == pytest.approx(f_hat, rel=1e-12)
+    with pytest.raises(ParameterError, match="pull"):
+        eso.retune(pull=(1.0, math.inf))
+    assert eso.pull == (100.0, 0.0)

@@ -10,6 +10,7 @@ import pytest
 
 from flexlink.cli import main
 from flexlink.control import ESO, make_law
+from flexlink.control.eso import modal_pull
 from flexlink.control.stability import build_loop, certify, eso_map, linear_plant
 from flexlink.control.state_observer import StateObserver
 from flexlink.model.arm import TABLE_I, ArmModel
@@ -20,16 +21,21 @@ from flexlink.trajectory import RefSample
 H = 1e-3
 
 
-def test_eso_map_reproduces_eso_update_on_a_random_sequence():
+@pytest.mark.parametrize("pull", [(), (1911.85, 0.0, 0.7, 0.0), (1911.85, -3.7e4, 0.0, 2.0)])
+def test_eso_map_reproduces_eso_update_on_a_random_sequence(pull):
+    """z_k = Ao z_k-1 + Ly x_k + Bu u_k-1 and (x1_hat, x2_hat, f_hat) = P z_k, with and without the modes'
+    pull (observer_modes: the pull of the sample's measured modal state held over the next period)."""
     rng = np.random.default_rng(1)
-    eso = ESO(250.0, 46.9, H, x1=0.3)
-    eso.reset(0.3, -1.2, 40.0)
-    ao, ly, bu = eso_map(eso)
-    z = np.array(eso.state)
-    for y, u in zip(rng.normal(0.0, 0.5, 300), rng.normal(0.0, 2.0, 300), strict=True):
-        z = ao @ z + ly * y + bu * u
-        got = np.array(eso.update(float(y), float(u)))
-        np.testing.assert_allclose(got, z, rtol=1e-12, atol=1e-12 * float(np.max(np.abs(z))))
+    eso = ESO(250.0, 46.9, H, x1=0.3, pull=pull)
+    (ao, ly, bu), P = eso_map(eso, 3)
+    x = rng.normal(0.0, 0.5, (301, 6))
+    eso.update(float(x[0, 0]), 0.0, 1, x[0, :3], x[0, 3:])  # the first sample: its pull is the held one
+    p0 = float(np.dot(pull, [*x[0, 1:3], *x[0, 4:]])) if pull else 0.0  # the first sample's pull
+    z = np.array([*eso.state[:2], eso.state[2] - p0, *([p0] if pull else [])])
+    for xk, u in zip(x[1:], rng.normal(0.0, 2.0, 300), strict=True):
+        z = ao @ z + ly @ xk + bu * u
+        got = np.array(eso.update(float(xk[0]), float(u), 1, xk[:3], xk[3:]))
+        np.testing.assert_allclose(got, P @ z, rtol=1e-12, atol=1e-12 * float(np.max(np.abs(z))))
 
 
 @pytest.mark.parametrize("zeta", [0.0, 0.03])
@@ -57,14 +63,14 @@ def nonlinear_loop(config: RunConfig, x0: np.ndarray, steps: int, delay: int, r:
         else {"coupling": model.coupling}
     )
     law = make_law(config.law, **config.law_params, **extra)
-    eso = ESO(config.eso["omega0"], config.eso["b0"], H)
+    eso = ESO(config.eso["omega0"], config.eso["b0"], H, pull=modal_pull(model, config.eso["observer_modes"]))
     observer = StateObserver(model, H) if config.law == "computed_torque" else None
     pending, applied = [0.0] * delay, 0.0
     states = []
     for _ in range(steps):
         x = plant.x.copy()
         states.append(x)
-        est = eso.update(float(x[0]), applied)
+        est = eso.update(float(x[0]), applied, 1, x[:n], x[n:])
         q, dq = (x[:n], x[n:]) if observer is None else observer.update(float(x[0]), applied)
         pending.append(law.compute(RefSample(0.0, 0.0, 0.0), est, q, dq).tau)
         applied = pending.pop(0)
@@ -79,6 +85,8 @@ def nonlinear_loop(config: RunConfig, x0: np.ndarray, steps: int, delay: int, r:
         ("ladrc", {"kf": 20.0}, 2, 1.3),
         ("robust_adrc", {"phi": 0.05, "Ks": 1.0, "kf": 20.0, "zeta": 0.03}, 1, 0.8),  # beta = 1.17: |u_hat|
         ("computed_torque", {"zeta": 0.03}, 0, 1.0),
+        ("robust_adrc", {"observer_modes": 1, "omega0": 50.0, "lam": 40.0, "Ks": 10.0}, 1, 1.3),
+        ("ladrc", {"observer_modes": 2, "omega0": 50.0}, 0, 1.0),
     ],
 )
 def test_loop_matrix_reproduces_the_batch_loop_from_a_small_deflection(law, params, delay, r):
@@ -92,6 +100,8 @@ def test_loop_matrix_reproduces_the_batch_loop_from_a_small_deflection(law, para
     states = nonlinear_loop(config, x0, 800, delay, r)
     S = np.zeros(A.shape[0])
     S[: 2 * loop.n] = x0
+    if len(loop.observer[0]) == 4:  # the modes' pull: the ESO's first prediction holds the first sample's
+        S[2 * loop.n + 3] = loop.measured()[3] @ x0
     linear = []
     for _ in range(800):
         linear.append(S[: 2 * loop.n])
@@ -238,7 +248,8 @@ def test_cli_refuses_bad_input_with_exit_2_naming_it(capsys, argv, name):
 # computed torque on the Table I arm (zeta = 0) leaves mode 1 with a 480 s time constant: its stationary
 # response takes hours to reach, so it is checked on the damped arm
 @pytest.mark.parametrize(
-    ("law", "params"), [("ladrc", {"kf": 20.0}), ("robust_adrc", {}), ("computed_torque", {"zeta": 0.03})]
+    ("law", "params"), [("ladrc", {"kf": 20.0}), ("robust_adrc", {}), ("computed_torque", {"zeta": 0.03}),
+                        ("robust_adrc", {"observer_modes": 1, "omega0": 50.0, "lam": 40.0, "Ks": 10.0})]
 )
 def test_encoder_noise_is_the_batch_loops_response_to_white_noise_of_the_quantisation_variance(law, params):
     """The certificate's encoder-noise figures (stability.encoder_noise) against the batch loop at rest

@@ -4,18 +4,33 @@ Extended hub model (eq. 13 with the DESIGN §3 correction to eq. 15): x1 = q_r, 
 disturbance), dx1 = x2, dx2 = x3 + b0 u, dx3 = h. The observer uses the *known* nominal gain b0 (= b_hat);
 the printed eq. (15) writes the unknown true b, which the observer cannot know: the mismatch (b - b0) u
 is then simply part of the estimated total disturbance.
+
+Beyond the paper (``observer_modes``, issue 19): the link's elastic pull on the hub, p = p_q.q_f + p_dq.dq_f
+at rest (:attr:`flexlink.model.arm.ArmModel.hub_pull`), is the large fast part of f. The paper's ESO must
+track it in x3, so omega0 must be high, and at 250 rad/s the ESO differentiates the encoder's quantisation:
+on the SRV02's 4096 counts the default set's torque changed by 0.5 N m RMS per sample. With the pull of the
+lowest ``observer_modes`` modes computed from the measured modal state (joint_states: the plant's, or the
+bridge's modal observer) and fed to the prediction as a known acceleration held over the period (exact
+ZOH: Gamma / b0, as for u), x3 = d carries only what the model misses (friction, payload and model error,
+the other modes) and omega0 can be low; the laws get f_hat = d_hat + p_k, the same total disturbance.
+Only the first mode by default: cancelling the second's (77 rad/s on Table I) pull a period late left
+that mode undamped for b/b_hat > 1.05 (flexlink stability).
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from flexlink.control.presets import DEFAULT
-from flexlink.errors import ControlError
+from flexlink.errors import ControlError, ParameterError
 from flexlink.params import ParamSpec
+
+if TYPE_CHECKING:
+    from flexlink.model.arm import ArmModel
 
 ESO_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("omega0", DEFAULT["omega0"], "observer bandwidth: triple pole at -omega0 (eq. 19); default "
@@ -24,6 +39,9 @@ ESO_PARAMS: tuple[ParamSpec, ...] = (
               "by the observer; default: b_hat = sqrt(b_min b_max) of the default set",
               "rad/(N m s^2)", low=0.0, low_open=True),
     ParamSpec("h", 1e-3, "sample period (1 kHz control)", "s", low=0.0, low_open=True),
+    ParamSpec("observer_modes", 0, "modes whose pull on the hub the observer computes from the measured "
+              "modal state, with the arm model, instead of estimating it in f (0: the paper's ESO)", "",
+              low=0, high=4),
 )
 _SPEC = {spec.name: spec for spec in ESO_PARAMS}
 
@@ -61,6 +79,38 @@ def _discretize(omega0: float, b0: float, h: float) -> tuple[float, float, float
             1.0 - beta**3, 1.5 * (1.0 - beta) ** 2 * (1.0 + beta) / h, (1.0 - beta) ** 3 / (h * h))
 
 
+def _check_pull(pull: Sequence[float]) -> tuple[float, ...]:
+    try:
+        values = tuple(float(c) for c in pull)
+    except (TypeError, ValueError):
+        values = (math.nan,)
+    if len(values) % 2 or not all(math.isfinite(c) for c in values):
+        raise ParameterError(f"ESO pull: expected finite coefficients over [q_f, dq_f], got {pull!r}")
+    return values if any(values) else ()
+
+
+def _pull_of(pull: tuple[float, ...], q: Sequence[float] | None, dq: Sequence[float] | None) -> float:
+    """pull . [q_f, dq_f] of a sample's measured coordinates q and rates dq (q_r first in both)."""
+    try:
+        m = (*q[1:], *dq[1:])
+        p = sum(c * v for c, v in zip(pull, m, strict=True)) if len(q) == len(dq) else math.nan
+        ok = math.isfinite(p)
+    except (TypeError, ValueError):
+        ok = False
+    if not ok:
+        raise ControlError(f"ESO.update: the modes' pull needs the sample's finite coordinates q and rates "
+                           f"dq ({len(pull) // 2 + 1} each), got q={q!r}, dq={dq!r}")
+    return p
+
+
+def modal_pull(model: ArmModel, modes: int) -> tuple[float, ...]:
+    """The ESO's ``pull`` for ``observer_modes`` = ``modes``: the hub-pull coefficients of the lowest
+    ``modes`` modes of ``model`` (:attr:`~flexlink.model.arm.ArmModel.hub_pull`), zero for the others."""
+    if not 0 <= modes < model.n:
+        raise ParameterError(f"observer_modes: the arm model has {model.n - 1} modes, got {modes}")
+    p_q, p_dq = model.hub_pull
+    return tuple(c if i % (model.n - 1) < modes else 0.0 for i, c in enumerate((*p_q, *p_dq)))
+
 class ESO:
     """Discrete linear ESO: zero-order-hold extended plant, current-observer (predict, then correct) form.
 
@@ -72,14 +122,17 @@ class ESO:
     more in call overhead than the arithmetic itself.
 
     Parameters: omega0 [rad/s] > 0, b0 [rad/(N m s^2)] > 0, h [s] > 0 (see ESO_PARAMS), x1 the initial
-    hub angle [rad] (start at the measured angle to avoid a startup transient).
+    hub angle [rad] (start at the measured angle to avoid a startup transient), ``pull`` the coefficients of
+    the modes' pull on the hub over [q_f, dq_f] (:func:`modal_pull`; empty: the paper's ESO).
     """
 
-    __slots__ = ("_omega0", "_b0", "_h", "_one", "_gaps", "_x1", "_x2", "_x3")
+    __slots__ = ("_omega0", "_b0", "_h", "_one", "_gaps", "_x1", "_x2", "_x3", "_pull", "_p", "_m")
 
-    def __init__(self, omega0: float, b0: float, h: float, x1: float = 0.0) -> None:
+    def __init__(self, omega0: float, b0: float, h: float, x1: float = 0.0,
+                 pull: Sequence[float] = ()) -> None:
         self._h = float(_SPEC["h"].check(h))
         self._set_gains(float(_SPEC["omega0"].check(omega0)), float(_SPEC["b0"].check(b0)))
+        self._pull = _check_pull(pull)
         self.reset(x1)
 
     def _set_gains(self, omega0: float, b0: float) -> None:
@@ -87,10 +140,14 @@ class ESO:
         self._one = _discretize(omega0, b0, self._h)
         self._gaps: dict[int, tuple[float, ...]] = {}  # periods -> the gap's discretisation
 
-    def update(self, y: float, u_prev: float, periods: int = 1) -> tuple[float, float, float]:
+    def update(self, y: float, u_prev: float, periods: int = 1, q: Sequence[float] | None = None,
+               dq: Sequence[float] | None = None) -> tuple[float, float, float]:
         """Advance to the new measurement ``y`` = q_r(t_k) [rad], ``periods`` sample periods after the
         last one, with the torque ``u_prev`` [N m] held over them (the plant's zero-order hold). Returns
         (x1_hat, x2_hat, f_hat). Non-finite inputs raise ControlError and leave the state unchanged.
+        With a ``pull``, ``q`` and ``dq`` are the measured generalised coordinates and rates of this
+        sample (the modal ones are used): the pull p_k enters the next prediction, held, and f_hat =
+        x3 + p_k.
 
         After a gap (periods > 1: samples lost or not published) the gap is one long sample: Phi, Gamma
         and the current-observer gain of ``periods * h``, whose error dynamics have their triple pole at
@@ -104,15 +161,21 @@ class ESO:
         if not ok:
             raise ControlError(f"ESO.update: y and u_prev must be finite numbers, got y={y!r}, "
                                f"u_prev={u_prev!r}")
+        # the paper's ESO only keeps the sample's q, dq (a later pull starts bumplessly from them)
+        p = _pull_of(self._pull, q, dq) if self._pull else 0.0
         p01, p02, g0, g1, l0, l1, l2 = self._one if periods == 1 else self._gap(periods)
         x2, x3 = self._x2, self._x3
-        p1 = self._x1 + p01 * x2 + p02 * x3 + g0 * u_prev
-        p2 = x2 + p01 * x3 + g1 * u_prev
+        # the last sample's pull held over the period as an acceleration: Gamma / b0 (None: just started)
+        u = u_prev + (p if self._p is None else self._p) / self._b0
+        p1 = self._x1 + p01 * x2 + p02 * x3 + g0 * u
+        p2 = x2 + p01 * x3 + g1 * u
         r = y - p1
         self._x1 = x1 = p1 + l0 * r
         self._x2 = x2 = p2 + l1 * r
         self._x3 = x3 = x3 + l2 * r
-        return x1, x2, x3
+        self._p = p if self._pull else None
+        self._m = (q, dq)
+        return x1, x2, x3 + p
 
     def _gap(self, periods: int) -> tuple[float, ...]:
         if not (isinstance(periods, int) and periods >= 1):
@@ -124,12 +187,22 @@ class ESO:
             gains = self._gaps[periods] = _discretize(self._omega0, self._b0, periods * self._h)
         return gains
 
-    def retune(self, omega0: float | None = None, b0: float | None = None) -> None:
-        """Change omega0 and/or b0, keeping the state (bumpless). Invalid values raise ParameterError and
-        change nothing."""
+    def retune(self, omega0: float | None = None, b0: float | None = None,
+               pull: Sequence[float] | None = None) -> None:
+        """Change omega0, b0 and/or the pull, keeping the state (bumpless: x1, x2 and f_hat continue; a new
+        pull moves its change out of x3). Invalid values raise ParameterError and change nothing."""
         new_omega0 = self._omega0 if omega0 is None else float(_SPEC["omega0"].check(omega0))
         new_b0 = self._b0 if b0 is None else float(_SPEC["b0"].check(b0))
+        new_pull = self._pull if pull is None else _check_pull(pull)
+        if new_pull != self._pull:  # f_hat = x3 + p continues: the change of p at the last sample to x3
+            try:
+                new_p = _pull_of(new_pull, *self._m) if new_pull else None
+            except ControlError:  # no sample with modal coordinates yet: the pull starts at the next one
+                new_p = None
+            self._x3 += (self._p or 0.0) - (new_p or 0.0)
+            self._p = new_p
         self._set_gains(new_omega0, new_b0)
+        self._pull = new_pull
 
     def reset(self, x1: float = 0.0, x2: float = 0.0, x3: float = 0.0) -> None:
         """Set the state to (x1 [rad], x2 [rad/s], x3 [rad/s^2]); non-finite values raise ControlError."""
@@ -140,6 +213,8 @@ class ESO:
         if not ok:
             raise ControlError(f"ESO.reset: state must be finite numbers, got {(x1, x2, x3)!r}")
         self._x1, self._x2, self._x3 = float(x1), float(x2), float(x3)
+        self._p: float | None = None  # the pull of the last sample (f_hat = x3 + p)
+        self._m: tuple = (None, None)  # the last sample's measured q, dq
 
     @property
     def omega0(self) -> float:
@@ -159,7 +234,12 @@ class ESO:
     @property
     def state(self) -> tuple[float, float, float]:
         """Current estimate (x1_hat [rad], x2_hat [rad/s], f_hat [rad/s^2])."""
-        return self._x1, self._x2, self._x3
+        return self._x1, self._x2, self._x3 + (self._p or 0.0)
+
+    @property
+    def pull(self) -> tuple[float, ...]:
+        """The modes' pull coefficients over [q_f, dq_f] (empty: the paper's ESO)."""
+        return self._pull
 
     @property
     def gains(self) -> tuple[float, float, float]:

@@ -26,6 +26,7 @@ phi = 0 (the paper's sign) there is no linearisation; :func:`relay_gain` explain
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
@@ -35,7 +36,7 @@ import numpy as np
 import scipy.linalg
 from numpy.typing import NDArray
 
-from flexlink.control.eso import ESO
+from flexlink.control.eso import ESO, modal_pull
 from flexlink.control.laws import b_hat
 from flexlink.control.state_observer import SRV02_COUNTS, StateObserver
 from flexlink.errors import ParameterError
@@ -68,15 +69,26 @@ def linear_plant(model: ArmModel, h: float) -> tuple[Array, Array]:
     return zoh(A, G[:, 0], h)
 
 
-def eso_map(eso: ESO) -> tuple[Array, Array, Array]:
-    """(Ao, Ly, Bu) with ESO.update(y_k, u_k-1) = Ao z_k-1 + Ly y_k + Bu u_k-1 (z = x1_hat, x2_hat, f_hat).
+def eso_map(eso: ESO, n: int) -> tuple[tuple[Array, Array, Array], Array]:
+    """((Ao, Ly, Bu), P): ESO.update(y_k, u_k-1, q_k, dq_k) as z_k = Ao z_k-1 + Ly x_k + Bu u_k-1, and the
+    estimate (x1_hat, x2_hat, f_hat) = P z_k, for an arm of n coordinates (x = [q, dq]).
 
-    The update predicts zbar = Phi z + Gamma u and corrects z = zbar + Lc (y - zbar_1), so
-    Ao = (I - Lc C) Phi, Bu = (I - Lc C) Gamma, Ly = Lc with C = [1, 0, 0].
+    The update predicts zbar = Phi z + Gamma u and corrects z = zbar + Lc (y - zbar_1), so with C = [1, 0,
+    0] Ao = (I - Lc C) Phi, Bu = (I - Lc C) Gamma and Ly = Lc on q_r. With the modes' pull (observer_modes),
+    z = [x1, x2, x3, p] with p_k = pull.x_k (Ly's last row) held over the next period like u / b0, and
+    f_hat = x3 + p: P = [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 1]].
     """
     phi, gamma, lc = eso.discrete_model()
     correct = np.eye(3) - np.outer(lc, [1.0, 0.0, 0.0])
-    return correct @ phi, lc, correct @ gamma
+    pull = np.asarray(eso.pull)
+    nz = 4 if pull.size else 3
+    Ao, Ly, Bu, P = np.zeros((nz, nz)), np.zeros((nz, 2 * n)), np.zeros(nz), np.eye(3, nz)
+    Ao[:3, :3], Bu[:3], Ly[:3, 0] = correct @ phi, correct @ gamma, lc
+    if pull.size:
+        Ao[:3, 3] = correct @ gamma / eso.b0
+        Ly[3, 1:n], Ly[3, n + 1 :] = pull[: n - 1], pull[n - 1 :]
+        P[2, 3] = 1.0
+    return (Ao, Ly, Bu), P
 
 
 @dataclass(frozen=True)
@@ -95,6 +107,10 @@ class LinearLaw:
     g: float = 0.0
     relay_k: float | None = None
     lam: float = 0.0
+
+    def on(self, P: Array) -> LinearLaw:
+        """The law on an observer state z whose estimate is (x1_hat, x2_hat, f_hat) = P z."""
+        return dataclasses.replace(self, Kz=self.Kz @ P, Sz=None if self.Sz is None else self.Sz @ P)
 
     def gains(self, g: float | None = None) -> tuple[Array, Array]:
         """(Kz, Kx) with the switching gain g (default: the law's own)."""
@@ -145,8 +161,9 @@ def linear_law(law: str, params: dict[str, Any], model: ArmModel) -> LinearLaw:
 
 @dataclass(frozen=True)
 class Loop:
-    """The pieces of A_cl: linear plant, observer map (:func:`eso_map` or the state observer's) and law at
-    period h [s]; :meth:`matrix` assembles them."""
+    """The pieces of A_cl: linear plant, observer map (:func:`eso_map` or the state observer's; Ly on the
+    measured hub angle, or a matrix on the whole measured state x) and law at period h [s]; :meth:`matrix`
+    assembles them."""
 
     Ad: Array
     Bd: Array
@@ -159,17 +176,18 @@ class Loop:
         """A_cl for the state S_k = [x_k, z_k-1, c_k-1, .., c_k-1-N] (size 2n + nz + N + 1, nz the
         observer's states).
 
-        z_k = Ao z_k-1 + Ly q_r,k + Bu c_k-1-N; c_k = Kz.z_k + Kx.x_k; x_k+1 = Ad x_k + r Bd c_k-N.
+        z_k = Ao z_k-1 + Ly x_k + Bu c_k-1-N; c_k = Kz.z_k + Kx.x_k; x_k+1 = Ad x_k + r Bd c_k-N.
         """
         nx, N = 2 * self.n, delay
-        ao, ly, bu = self.observer
+        ao, _, bu = self.observer
+        ly = self.measured()
         nz = len(ao)
         kz, kx = self.law.gains(g)
         dim = nx + nz + N + 1
         zrow = np.zeros((nz, dim))
         zrow[:, nx : nx + nz] = ao
         zrow[:, nx + nz + N] += bu
-        zrow[:, 0] += ly.reshape(nz)
+        zrow[:, :nx] += ly
         crow = kz @ zrow
         crow[:nx] += kx
         applied = crow if N == 0 else np.eye(dim)[nx + nz + N - 1]
@@ -180,6 +198,15 @@ class Loop:
         A[nx + nz] = crow
         A[nx + nz + 1 :, nx + nz : nx + nz + N] = np.eye(N)
         return A
+
+    def measured(self) -> Array:
+        """Ly as a matrix on x (nz x 2n): a vector Ly reads the hub angle, x[0]."""
+        ly = np.asarray(self.observer[1], dtype=float)
+        if ly.ndim == 2 and ly.shape[1] == 2 * self.n:
+            return ly
+        full = np.zeros((len(ly), 2 * self.n))
+        full[:, 0] = ly.reshape(len(ly))  # a vector or a column (the Kalman gain's)
+        return full
 
     def labels(self, delay: int) -> list[str]:
         """The group of every state of :meth:`matrix`: hub, mode1.., eso, command (c_k-1 .. c_k-1-N).
@@ -199,8 +226,9 @@ def build_loop(config: RunConfig) -> Loop:
     if config.law == "computed_torque":  # on its own estimate of [q, dq]: the gains act on the observer
         observer = StateObserver(model, h).estimator_map()
         return Loop(Ad, Bd, observer, LinearLaw(law.Kx, np.zeros_like(law.Kx)), model.n, h)
-    eso = ESO(config.eso["omega0"], config.eso["b0"], h)
-    return Loop(Ad, Bd, eso_map(eso), law, model.n, h)
+    eso = ESO(config.eso["omega0"], config.eso["b0"], h, pull=modal_pull(model, config.eso["observer_modes"]))
+    observer, P = eso_map(eso, model.n)
+    return Loop(Ad, Bd, observer, law.on(P), model.n, h)
 
 
 def spectral_radius(A: Array) -> float:
@@ -357,7 +385,7 @@ def encoder_noise(loop: Loop, delay: int, counts: int, g: float | None = None) -
     c_k = a.S_k + E_c v_k (a: the row of c_k), c_k - c_k-1 = (a - e_c).S_k + E_c v_k, q_r,k = S_k[0]."""
     nx, nz = 2 * loop.n, len(loop.observer[0])
     A = loop.matrix(delay, 1.0, g)
-    ly = loop.observer[1].reshape(nz)
+    ly = loop.measured()[:, 0]  # the noise is on the measured hub angle
     kz, _ = loop.law.gains(g)
     E = np.zeros(len(A))
     E[nx : nx + nz] = ly

@@ -29,9 +29,10 @@ M_r* = J - M_rf^T M_ff^-1 M_rf and the ADRC gain b = 1/M_r* (eq. 12), reported a
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from collections.abc import Callable, Mapping
+from dataclasses import asdict, dataclass, field, replace
 from functools import partial
+from typing import Any
 
 import numba
 import numpy as np
@@ -55,6 +56,18 @@ ARM_PARAMS: tuple[ParamSpec, ...] = (
         "zeta", 0.0, "modal damping ratio of every clamped mode (paper: 0)", low=0.0, high=1.0, high_open=True
     ),
 )
+
+
+def model_params(whose: str) -> tuple[ParamSpec, ...]:
+    """ARM_PARAMS as ``model.*``: the arm model a control node believes (``whose``: "controller's"),
+    which the true arm may not be."""
+    return tuple(replace(s, name=f"model.{s.name}", description=f"{whose} arm model: {s.description}")
+                 for s in ARM_PARAMS)
+
+
+def model_of(values: Mapping[str, Any]) -> ArmParameters:
+    """The ArmParameters of a node's ``model.*`` values (:func:`model_params`)."""
+    return ArmParameters.from_values(**{s.name: values[f"model.{s.name}"] for s in ARM_PARAMS})
 
 
 @dataclass(frozen=True)
@@ -221,6 +234,15 @@ class ArmModel:
         D[0, 0] = hub_damping
         A = np.block([[np.zeros((n, n)), np.eye(n)], [-M_inv @ K, -M_inv @ D]])
         return A, np.vstack([np.zeros((n, n)), M_inv])
+
+    @property
+    def hub_pull(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """(p_q, p_dq): the link's elastic and damping pull on the hub at rest, the hub row of
+        :meth:`linear_at_rest`: ddq_r = tau / M_r* + p_q.q_f + p_dq.dq_f [rad/s^2 per m, per m/s]
+        (M0^-1 [0, 0] = 1/M_r*, the Schur complement). The ESO's ``observer_modes`` takes it as known."""
+        A, _ = self.linear_at_rest()
+        n = self.n
+        return tuple(float(v) for v in A[n, 1:n]), tuple(float(v) for v in A[n, n + 1 :])
 
     @property
     def coupling(self) -> tuple[float, ...]:
