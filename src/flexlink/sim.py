@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -29,8 +29,8 @@ from flexlink.control.eso import modal_pull
 from flexlink.control.laws import CORE_NAMES, LAW_NAMES, LAW_PARAMS, b_hat, check_law_params, public_name
 from flexlink.control.presets import PRESETS
 from flexlink.control.state_observer import StateObserver
-from flexlink.errors import ParameterError
-from flexlink.model.arm import ARM_PARAMS, ArmParameters
+from flexlink.errors import ModelError, ParameterError
+from flexlink.model.arm import ARM_PARAMS, ArmModel, ArmParameters, model_params
 from flexlink.model.plant import Plant
 from flexlink.params import ParamSpec, validate
 from flexlink.trajectory import TRAJECTORY_PARAMS, make_trajectory
@@ -68,6 +68,11 @@ def hub_measurement(q_r: float, noise: float, encoder_counts: int) -> float:
     return y
 
 
+MODEL_PARAMS = model_params("laws' and observers'")  # default: the plant's arm (RunConfig.believed)
+_MODEL = {s.name: s for s in MODEL_PARAMS}
+_MODES = next(s.default for s in ARM_PARAMS if s.name == "modes")
+
+
 @dataclass(frozen=True)
 class RunConfig:
     """Everything one closed-loop run needs, validated. Build it with :meth:`from_values`."""
@@ -79,6 +84,18 @@ class RunConfig:
     trajectory: dict[str, Any]
     sim: dict[str, Any]
     preset: str = "default"
+    model: dict[str, Any] = field(default_factory=dict)  # model.* given: the laws' and observers' arm
+
+    @property
+    def believed(self) -> ArmParameters:
+        """The arm the laws and observers believe: the plant's ``arm`` with the ``model.*`` given (a true arm
+        that is not the model: issue 19's model error)."""
+        return self.arm.replace(**{k.removeprefix("model."): v for k, v in self.model.items()})
+
+    def belief(self, plant_model: ArmModel) -> ArmModel:
+        """The laws' and observers' ArmModel: ``plant_model`` itself without ``model.*``; else the believed
+        arm in the plant's mode basis (same coordinates, other parameters)."""
+        return plant_model if not self.model else ArmModel(self.believed, basis=self.arm)
 
     @classmethod
     def from_values(cls, law: str = "robust_adrc", preset: str = "default", /, **values: Any) -> RunConfig:
@@ -102,6 +119,7 @@ class RunConfig:
             "arm": ARM_PARAMS,
             "trajectory": TRAJECTORY_PARAMS,
             "sim": SIM_PARAMS,
+            "model": MODEL_PARAMS,
         }
         names = {g: {s.name for s in specs} for g, specs in groups.items()}
         base = PRESETS[preset]
@@ -109,7 +127,7 @@ class RunConfig:
             "law": {k: v for k, v in base.items() if k in names["law"]},
             "eso": {k: v for k, v in base.items() if k in names["eso"]},
         }
-        for g in ("arm", "trajectory", "sim"):
+        for g in ("arm", "trajectory", "sim", "model"):
             chosen[g] = {}
         for name, value in values.items():
             owners = [g for g in groups if name in names[g]]
@@ -123,7 +141,10 @@ class RunConfig:
             p = check_law_params(law, chosen["law"])
             chosen["eso"]["b0"] = b_hat(p["b_min"], p["b_max"])
         law_params = check_law_params(law, chosen["law"])
-        return cls(
+        model = {k: _MODEL[k].check(v) for k, v in chosen["model"].items()}
+        if model.get("model.modes", None) not in (None, chosen["arm"].get("modes", _MODES)):
+            raise ParameterError("model.modes: the model's coordinates are the plant's; set modes instead")
+        config = cls(
             law=law,
             arm=ArmParameters.from_values(**chosen["arm"]),
             law_params=law_params,
@@ -131,7 +152,14 @@ class RunConfig:
             trajectory=validate(groups["trajectory"], chosen["trajectory"]),
             sim=validate(groups["sim"], chosen["sim"]),
             preset=preset,
+            model=model,
         )
+        if model:
+            try:
+                config.belief(ArmModel(config.arm))
+            except ModelError as err:  # the model's modes must be the plant's coordinates
+                raise ParameterError(f"model.*: {err} (model.L, model.modes: the plant's L, modes)") from err
+        return config
 
 
 @dataclass
@@ -174,19 +202,20 @@ def simulate(config: RunConfig, progress: Callable[[float], None] | None = None)
     steps = math.ceil(sim["duration"] / h - 1e-9) + 1
     plant = Plant(config.arm, h, sim["substeps"] or None)
     n = plant.model.n
+    belief = config.belief(plant.model)
     law = make_law(
         config.law,
         **config.law_params,
         **(
-            {"hub_dynamics": lambda q, dq: plant.model.hub_dynamics(q, dq)}
+            {"hub_dynamics": lambda q, dq: (belief if config.model else plant.model).hub_dynamics(q, dq)}
             if config.law == "computed_torque"
-            else {"coupling": plant.model.coupling}
+            else {"coupling": belief.coupling}
         ),
     )
     traj = make_trajectory(**config.trajectory)
     b0 = config.eso["b0"]
     eso = ESO(config.eso["omega0"], b0, h, x1=float(plant.q[0]),
-              pull=modal_pull(plant.model, config.eso["observer_modes"]))
+              pull=modal_pull(belief, config.eso["observer_modes"]))
     rng = np.random.default_rng(sim["seed"])
     # plain floats: numpy scalars in the per-sample arithmetic cost more than the observer update
     disturbance = (sim["disturbance_std"] * rng.standard_normal(steps)).tolist()
@@ -194,7 +223,7 @@ def simulate(config: RunConfig, progress: Callable[[float], None] | None = None)
     payload_step = round(sim["payload_time"] / h) if sim["payload_time"] > 0 else -1
     counts = sim["encoder_counts"]
     # computed torque acts on its own estimate of the state from the measured hub angle (issue 9)
-    observer = StateObserver(plant.model, h) if config.law == "computed_torque" else None
+    observer = StateObserver(belief, h) if config.law == "computed_torque" else None
 
     states, refs, ests, outs, f_true = [], [], [], [], []
     u_prev = 0.0
@@ -203,7 +232,7 @@ def simulate(config: RunConfig, progress: Callable[[float], None] | None = None)
             progress(k * h)
         if k == payload_step:
             plant.set_payload(Mc=sim["payload_Mc"])
-            if observer is not None:  # computed torque knows the model, as its hub_dynamics does
+            if observer is not None and not config.model:  # computed torque knows the model, payload too
                 observer = observer.for_model(plant.model)
         x = plant.x.tolist()  # floats: numpy scalars in the law's arithmetic cost more than the law
         q = x[:n]

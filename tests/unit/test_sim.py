@@ -110,6 +110,30 @@ def test_run_config_routes_names_to_their_groups():
     assert cfg.sim["duration"] == 2.0
 
 
+def test_model_names_give_the_laws_and_observers_another_arm_than_the_plants():
+    """model.* (issue 19's model error): the plant keeps its arm, the laws and observers believe the arm with
+    the model.* given, in the plant's mode basis; without model.* they believe the plant's arm itself."""
+    cfg = RunConfig.from_values("robust_adrc", EI=10.0, **{"model.EI": 12.85, "model.Mc": 1.0})
+    assert (cfg.arm.EI, cfg.arm.Mc) == (10.0, 0.3) and (cfg.believed.EI, cfg.believed.Mc) == (12.85, 1.0)
+    truth = ArmModel(cfg.arm)
+    belief = cfg.belief(truth)
+    assert belief.params == cfg.believed and belief.coupling != truth.coupling
+    assert RunConfig.from_values("robust_adrc", EI=10.0).belief(truth) is truth
+    quiet = {"observer_modes": 1, "omega0": 50.0, "lam": 40.0, "Ks": 10.0, "duration": 2.0}
+    wrong, right = run("robust_adrc", **quiet, **{"model.EI": 10.0}), run("robust_adrc", **quiet)
+    assert np.array_equal(wrong.q[0], right.q[0]) and not np.array_equal(wrong.tau, right.tau)
+
+
+@pytest.mark.parametrize(("values", "match"), [
+    ({"model.modes": 3}, "model.modes: the model's coordinates are the plant's"),
+    ({"model.L": 0.9}, r"model\.\*: basis"),
+    ({"model.EI": -1.0}, "model.EI: must be > 0"),
+])
+def test_a_model_the_plants_coordinates_cannot_describe_is_refused(values, match):
+    with pytest.raises(ParameterError, match=match):
+        RunConfig.from_values("robust_adrc", **values)
+
+
 def test_robust_adrc_observer_uses_b_hat_of_the_band():
     cfg = RunConfig.from_values("robust_adrc", "paper")
     assert cfg.eso["b0"] == pytest.approx(b_hat(PAPER["b_min"], PAPER["b_max"]))

@@ -56,7 +56,7 @@ def nonlinear_loop(config: RunConfig, x0: np.ndarray, steps: int, delay: int, r:
     and the plant's torque scaled by r; the ESO (computed torque: its state observer) is fed the applied
     (unscaled) command. Returns the states."""
     plant = Plant(config.arm, H, x0=x0)
-    model, n = plant.model, plant.model.n
+    model, n = config.belief(plant.model), plant.model.n  # the laws' model (model.*: not the plant's arm)
     extra = (
         {"hub_dynamics": model.hub_dynamics}
         if config.law == "computed_torque"
@@ -87,6 +87,9 @@ def nonlinear_loop(config: RunConfig, x0: np.ndarray, steps: int, delay: int, r:
         ("computed_torque", {"zeta": 0.03}, 0, 1.0),
         ("robust_adrc", {"observer_modes": 1, "omega0": 50.0, "lam": 40.0, "Ks": 10.0}, 1, 1.3),
         ("ladrc", {"observer_modes": 2, "omega0": 50.0}, 0, 1.0),
+        # the laws and the observer on the Table I model, the plant's EI 20 % lower and the payload 1 kg
+        ("robust_adrc", {"observer_modes": 1, "omega0": 50.0, "lam": 40.0, "Ks": 10.0, "EI": 10.28, "Mc": 1.0,
+                         "model.EI": 12.85, "model.Mc": 0.3}, 0, 1.0),
     ],
 )
 def test_loop_matrix_reproduces_the_batch_loop_from_a_small_deflection(law, params, delay, r):

@@ -219,9 +219,10 @@ class Loop:
 
 def build_loop(config: RunConfig) -> Loop:
     """The loop of a validated run configuration (arm, law, ESO omega0 and b0, period sim['h'])."""
-    model = ArmModel(config.arm)
+    truth = ArmModel(config.arm)
+    model = config.belief(truth)  # the laws' and observers' (model.*: another arm than the plant's)
     h = config.sim["h"]
-    Ad, Bd = linear_plant(model, h)
+    Ad, Bd = linear_plant(truth, h)
     law = linear_law(config.law, config.law_params, model)
     if config.law == "computed_torque":  # on its own estimate of [q, dq]: the gains act on the observer
         observer = StateObserver(model, h).estimator_map()
@@ -605,6 +606,7 @@ def certify(config: RunConfig, delay: int = 0) -> Certificate:
             "law": config.law_params,
             "eso": {"omega0": config.eso["omega0"], "b0": b_hat_eso},
             "arm": asdict(config.arm),
+            "model": dict(config.model),  # model.* the laws and observers believe, where not the arm
             "h": loop.h,
         },
         delay=delay,
