@@ -111,6 +111,7 @@ def modal_pull(model: ArmModel, modes: int) -> tuple[float, ...]:
     p_q, p_dq = model.hub_pull
     return tuple(c if i % (model.n - 1) < modes else 0.0 for i, c in enumerate((*p_q, *p_dq)))
 
+
 class ESO:
     """Discrete linear ESO: zero-order-hold extended plant, current-observer (predict, then correct) form.
 
