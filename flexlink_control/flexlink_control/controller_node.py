@@ -6,9 +6,13 @@ with the controller's own arm model, parameters ``model.*``, advanced by the sta
 ``h`` and restarted at the measured angle after a gap of more than OBSERVER_RESTART periods; robust ADRC
 and LADRC with ``kf`` > 0 use the state's q_f, dq_f along that model's coupling M_rf/I_t); publishes
 ``torque_command`` (Float64) and ``controller/status`` stamped with the state's stamp. A command is
-computed once per stamp, when the inputs the law needs (estimate and reference, plus joint_states with
-kf > 0; for computed_torque joint_states and reference) carry the same stamp, so in lockstep the output
-depends on the samples only, not on their arrival order.
+computed once per stamp, for the newest stamp at which every input the law needs (estimate and reference,
+plus joint_states with kf > 0; for computed_torque joint_states and reference) has arrived, from the last
+RECENT samples of each, so in lockstep the output depends on the samples only, not on their arrival order,
+and in real time the state of stamp k, which comes straight from the plant, still meets the estimate and
+reference of stamp k, which come a hop later, when the state of k + 1 has already arrived (matching the
+newest of each only, a controller one process away from the ESO answered 1 sample in 5 once that hop took
+more than a period, and the arm was lost: the fault campaign, one process per node, a busy core).
 
 Stale input: each joint_states sample that cannot be answered yet is checked. If a needed input is then
 older than ``stale_timeout`` relative to that state's stamp, the controller publishes
@@ -109,6 +113,7 @@ READ_ONLY = ("model.modes", "h")
 OBSERVER_RESTART = 100  # periods: a longer gap restarts computed torque's state observer
 CLOCK_DOMAIN_NS = 86_400 * 10**9  # inputs a day apart: different clocks, not a late node
 REJOIN_NOTICE = 1e-3  # rad: a first command further off the reference rejoins it (a late start)
+RECENT = 64  # samples of each input kept for matching stamps: beyond stale_timeout's 50 at 1 kHz
 
 
 def law_values(law: str, values: dict) -> dict:
@@ -155,6 +160,8 @@ class ControllerNode(Node):
         self.clock_mismatches = 0  # samples whose inputs came from different clocks (see _clock_mismatch)
         self._mismatch_ns = -1
         self._inputs: dict[str, tuple | None] = {"estimate": None, "reference": None, "joint_states": None}
+        # stamp -> (stamp, value) of the last RECENT samples of each input, in stamp order
+        self._recent: dict[str, dict[int, tuple]] = {name: {} for name in self._inputs}
         self._done_ns = -1  # newest stamp a command was published for
         self._computed_ns = -1  # newest stamp a command was computed (not stale) for
         self._rejoin = Rejoin(self.p["rejoin_time"])
@@ -231,7 +238,7 @@ class ControllerNode(Node):
                 self._refusals.refuse(f"{name} stamped {ns * 1e-9:.6f} s, before the one held "
                                       f"({held[0] * 1e-9:.6f} s): out of order")
             elif held is None or ns > held[0]:
-                self._inputs[name] = (ns, value)
+                self._keep(name, (ns, value))
                 self._step(False)
             return
         offer = self._line.offer(ns, (ns, value))
@@ -241,8 +248,18 @@ class ControllerNode(Node):
             last = self._inputs[name]
             if last is not None and entry[0] < last[0]:  # the line restarted behind (a restarted plant):
                 self._inputs["estimate"] = self._inputs["reference"] = None  # theirs restart with it
-            self._inputs[name] = entry
+                for recent in self._recent.values():
+                    recent.clear()
+            self._keep(name, entry)
             self._step(True)
+
+    def _keep(self, name: str, entry: tuple) -> None:
+        """``entry`` (stamp, value) is the newest sample of input ``name``."""
+        self._inputs[name] = entry
+        recent = self._recent[name]
+        recent[entry[0]] = entry
+        if len(recent) > RECENT:
+            del recent[next(iter(recent))]
 
     @property
     def rejected(self) -> int:
@@ -257,18 +274,31 @@ class ControllerNode(Node):
         needed = self._needed()
         if any(entry is None for _, entry in needed):
             return
-        stamps = {entry[0] for _, entry in needed}
-        if len(stamps) == 1 and max(stamps) > self._done_ns:
-            self._compute(max(stamps))
+        ns = self._newest_common()
+        if ns is not None:
+            self._compute(ns)
         elif check_stale:
+            stamps = {entry[0] for _, entry in needed}
             ns = self._inputs["joint_states"][0]
             if max(stamps | {ns}) - min(stamps | {ns}) > CLOCK_DOMAIN_NS:
                 self._clock_mismatch(needed, ns)
             else:
                 self._check_stale(ns)
 
+    def _newest_common(self) -> int | None:
+        """The newest stamp after the last command's at which every needed input has a sample, if any."""
+        first, *rest = (self._recent[n] for n in self._names)
+        for ns in reversed(first):
+            if ns <= self._done_ns:
+                return None
+            if all(ns in recent for recent in rest):
+                return ns
+        return None
+
     def _compute(self, ns: int) -> None:
-        est, ref, js = (self._inputs[n] for n in ("estimate", "reference", "joint_states"))
+        # the inputs of stamp ns; one the law does not need is its newest (modal damping off: joint_states)
+        est, ref, js = (self._recent[n].get(ns, self._inputs[n]) for n in ("estimate", "reference",
+                                                                            "joint_states"))
         q, dq = (js[1].q, js[1].dq) if js is not None else (None, None)
         e = est[1] if est is not None else (0.0, 0.0, 0.0)
         try:

@@ -66,6 +66,14 @@ class Outcome:
     passed: bool
     figures: dict = field(default_factory=dict)
     log: str = ""  # the end of the graph's output, printed when the case fails
+    # False: the run without the fault, just before, did not hold the loop either (realtime: the machine
+    # did not give the graph the CPU it needs at that hour), so the case cannot tell a recovery failure from
+    # that; never counted as a pass
+    judged: bool = True
+
+    @property
+    def verdict(self) -> str:
+        return "pass" if self.passed else "fail" if self.judged else "not judged"
 
 
 @dataclass
@@ -292,7 +300,10 @@ def _stop_case(mode: str, layout: str, target: str, seconds: float) -> Outcome:
     error, not a deadline rate: it does not depend on the machine's hour."""
     run_s = STOP_RUN_S[seconds] if mode == "realtime" else 24  # lockstep: time stops with the process
     graph = ("sim_robust_adrc", "--mode", mode, "--layout", layout, "--duration", str(run_s))
-    quiet = quiet_rmse(graph)
+    # realtime: a quiet run of its own, just before (a pair), for the hour's speed swings within a campaign;
+    # lockstep runs are the same at any hour
+    paired = quiet_run(graph) if mode == "realtime" else None
+    quiet = paired.rmse if paired is not None else quiet_rmse(graph)
     with recorded(*graph) as (env, g, bag):
         g.until(LOOP_CLOSED)
         time.sleep(2.0)
@@ -316,14 +327,17 @@ def _stop_case(mode: str, layout: str, target: str, seconds: float) -> Outcome:
         ok = code == 0 and finite_bounded(tau, 10.0) and end <= TRACKING_GOAL
         if mode == "lockstep":
             ok = ok and end <= 2.0 * quiet
-        return Outcome(
+        observed = (
             f"exit {code}; deadline misses {summary.get('deadline_misses', 0)}, command timeouts {timeouts}; "
             f"largest q_r error {after * 1e3:.3g} mrad in the 10 s after the stop; q_r RMSE over the final "
-            f"5 s of {run_s} {end * 1e3:.3g} mrad (without the fault {quiet * 1e3:.3g})",
-            ok,
-            {"deadline_misses": summary.get("deadline_misses", 0), "command_timeouts": timeouts,
-             "error_after_rad": after, "end_rmse_rad": end, "quiet_rmse_rad": quiet},
-        )
+            f"5 s of {run_s} {end * 1e3:.3g} mrad")
+        figures = {"deadline_misses": summary.get("deadline_misses", 0), "command_timeouts": timeouts,
+                   "error_after_rad": after, "end_rmse_rad": end, "quiet_rmse_rad": quiet}
+        if paired is None:
+            return Outcome(f"{observed} (without the fault {quiet * 1e3:.3g})", ok, figures)
+        figures.update(quiet_cpu_ms_per_s=paired.cpu_ms_per_s, quiet_deadline_hit=paired.deadline_hit)
+        return Outcome(f"{observed}; without the fault, just before: {paired.said()}", ok, figures,
+                       judged=ok or paired.holds)
 
 
 _STOP_EXPECTED = {
@@ -801,11 +815,46 @@ def quiet_rmse(run: tuple[str, ...] = STAMPS_RUN) -> float:
     """The final q_r RMSE of the same run with nobody else publishing, once per campaign and graph."""
     key = " ".join(run)
     if key not in _QUIET:
-        with recorded(*run) as (_, g, bag):
-            if g.finish() != 0:
-                raise RuntimeError(f"the quiet run failed:\n{g.output[-2000:]}")
-            _QUIET[key] = final_rmse(bag)
+        quiet = quiet_run(run)
+        if quiet.code != 0:
+            raise RuntimeError(f"the quiet run failed:\n{quiet.output[-2000:]}")
+        _QUIET[key] = quiet.rmse
     return _QUIET[key]
+
+
+@dataclass
+class Quiet:
+    """A run without the fault: its final q_r RMSE [rad], exit code, the CPU its processes took [ms per s]
+    from the loop's start to its summary, the plant's deadline hit rate and command timeouts."""
+
+    rmse: float
+    code: int
+    cpu_ms_per_s: float
+    deadline_hit: float
+    timeouts: int
+    output: str
+
+    @property
+    def holds(self) -> bool:
+        return self.code == 0 and self.rmse <= TRACKING_GOAL
+
+    def said(self) -> str:
+        return (f"q_r RMSE over the final 5 s {self.rmse * 1e3:.3g} mrad, exit {self.code}, deadline hit "
+                f"{self.deadline_hit:.3f}, command timeouts {self.timeouts}, the graph's processes "
+                f"{self.cpu_ms_per_s / 1e3:.2f} cores of {os.cpu_count()}")
+
+
+def quiet_run(run: tuple[str, ...]) -> Quiet:
+    with recorded(*run) as (_, g, bag):
+        try:
+            code = g.run.wait(LOOP_CLOSED, timeout=RUN_TIMEOUT)
+        finally:
+            g.killer.cancel()
+        summary = g.run.summary("plant") if code == 0 else {}
+        steps = max(summary.get("samples", 0), 1)
+        return Quiet(final_rmse(bag) if code == 0 else math.inf, code, sum(g.run.cpu_ms_per_s.values()),
+                     1.0 - summary.get("deadline_misses", steps) / steps, summary.get("command_timeouts", 0),
+                     g.output)
 
 
 def _stamped_flood(env: dict[str, str], seconds: float, rate: float) -> int:
@@ -1384,10 +1433,8 @@ def run_cases(cases: list[Case]) -> list[tuple[Case, Outcome, float]]:
         except Exception as exc:  # noqa: BLE001 - a case that breaks is a failed case, reported
             outcome = Outcome(f"the case raised {type(exc).__name__}: {exc}", False)
         took = time.monotonic() - start
-        print(
-            f"{'PASS' if outcome.passed else 'FAIL'} [{c.group}] {c.fault}: {outcome.observed} ({took:.0f}s)",
-            flush=True,
-        )
+        print(f"{outcome.verdict.upper()} [{c.group}] {c.fault}: {outcome.observed} ({took:.0f}s)",
+              flush=True)
         if not outcome.passed and Graph.last is not None:
             print("  last output of the graph:\n    " + "    ".join(Graph.last.run.lines[-25:]), flush=True)
         results.append((c, outcome, took))
@@ -1396,6 +1443,7 @@ def run_cases(cases: list[Case]) -> list[tuple[Case, Outcome, float]]:
 
 def report(results: list[tuple[Case, Outcome, float]], calibrations: tuple[float, float]) -> str:
     passed = sum(o.passed for _, o, _ in results)
+    unjudged = sum(not o.judged for _, o, _ in results)
     injected = sum(c.injected for c, _, _ in results)
     orphans = sum(o.figures.get("orphans", 0) for _, o, _ in results)
     lines = [
@@ -1408,8 +1456,10 @@ def report(results: list[tuple[Case, Outcome, float]], calibrations: tuple[float
         "(exit codes and messages, processes left on its ROS domain, every torque and voltage in the "
         "recorded bag, the plant's and bridge's run summaries). Quick cases also run in `make test`.",
         "",
-        f"**{passed} of {len(results)} cases pass; {injected} faults or bad inputs injected; orphans "
-        f"{orphans}.**",
+        f"**{passed} of {len(results)} cases pass"
+        + (f" ({unjudged} not judged: the run without the fault, just before, did not hold the loop either)"
+           if unjudged else "")
+        + f"; {injected} faults or bad inputs injected; orphans {orphans}.**",
         "",
         "| group | fault | expected | observed | result |",
         "|---|---|---|---|---|",
@@ -1417,7 +1467,7 @@ def report(results: list[tuple[Case, Outcome, float]], calibrations: tuple[float
     for c, o, _ in results:
         lines.append(
             f"| {c.group} | {c.fault} | {c.expected} | {o.observed.replace('|', '/')} | "
-            f"{'pass' if o.passed else '**fail**'} |"
+            f"{o.verdict if o.passed else f'**{o.verdict}**'} |"
         )
     return "\n".join(lines) + "\n"
 
@@ -1445,6 +1495,7 @@ def main(argv: list[str] | None = None) -> int:
                         "group": c.group,
                         "fault": c.fault,
                         "passed": o.passed,
+                        "judged": o.judged,
                         "observed": o.observed,
                         "seconds": round(took, 1),
                         **o.figures,

@@ -222,6 +222,31 @@ def test_with_kf_the_law_pairs_the_state_too_and_uses_its_modal_coordinates(ros)
     assert status.tau != make_law("robust_adrc", kf=0.0).compute(REF, EST).tau
 
 
+def test_with_kf_a_state_already_followed_by_the_next_still_meets_its_estimate_and_reference(ros):
+    """One process per node: the state of stamp k comes straight from the plant and the estimate and
+    reference of k a hop later, so once that hop takes more than a period the state of k + 1 is there first.
+    Matching the newest of each input only, no stamp ever had all three and the controller answered about 1
+    sample in 5 (the fault campaign, a busy core): k is answered from the state of k, and k + 1 after it."""
+    io = Inputs(ros)
+    node = ros.node(ControllerNode, use_sim_time=True, kf=20.0)
+    io.connect(node)
+    model = ArmModel(TABLE_I)
+    law = make_law("robust_adrc", kf=20.0, coupling=model.coupling)
+    q_next = [0.095, -2e-3, 1e-4]
+    io.send(5 * MS, est=None, ref=None)
+    io.ros.wait_for(lambda: (node._inputs["joint_states"] or (0,))[0] == 5 * MS, what="state 5 taken")
+    io.js.publish(joint_state(6 * MS, ["hub", "mode1", "mode2"], q_next, DQ, 0.0))  # the next state first
+    io.ros.wait_for(lambda: (node._inputs["joint_states"] or (0,))[0] == 6 * MS, what="state 6 taken")
+    io.send(5 * MS, js=False, clock=False)  # then the estimate and reference of stamp 5
+    status = io.status_number(1)
+    assert to_ns(status.header.stamp) == 5 * MS and not status.stale
+    assert status.tau == law.compute(REF, EST, Q, DQ).tau  # the modal state of stamp 5, not of 6
+    io.send(6 * MS, js=False, clock=False)
+    status = io.status_number(2)
+    assert to_ns(status.header.stamp) == 6 * MS and status.tau == law.compute(REF, EST, q_next, DQ).tau
+    assert len(io.cmd) == 2 and node.stale_count == 0
+
+
 def test_one_state_stamped_an_hour_ahead_costs_no_command_after_it(ctl):
     """A foreign publisher's joint_states (and a reference) stamped an hour ahead: refused on the node's
     time line (flexlink.timeline), so the next samples are answered by the law, not with zero torque (it
