@@ -33,7 +33,9 @@ repeated stamp (the plant repeats state 0 until the loop closes) re-publishes th
 The modes' pull (``observer_modes`` > 0, flexlink.control.eso): the observer computes the pull of the lowest
 ``observer_modes`` modes on the hub from each sample's modal coordinates and rates (joint_states: the
 plant's, or the bridge's modal observer) with the arm model ``model.*``, which should be the controller's;
-``observer_modes`` and ``model.*`` (but ``model.modes``) retune bumplessly too (f_hat continues).
+``pull_gain`` scales the modelled pull (flexlink.control.eso.modal_pull: above 1, a pull designed for a link
+stiffer than the model); ``observer_modes``, ``pull_gain`` and ``model.*`` (but ``model.modes``) retune
+bumplessly too (f_hat continues).
 """
 
 from __future__ import annotations
@@ -71,8 +73,12 @@ SETTLE = 8.0
 
 def _check(changes: dict, values: dict) -> None:
     """The arm model and its number of modes, for observer_modes (a refusal says why; nothing changes)."""
-    if "observer_modes" in changes or any(name.startswith("model.") for name in changes):
-        modal_pull(ArmModel(model_of(values)), values["observer_modes"])
+    if _pull_changed(changes):
+        modal_pull(ArmModel(model_of(values)), values["observer_modes"], values["pull_gain"])
+
+
+def _pull_changed(changes: dict) -> bool:
+    return any(n in ("observer_modes", "pull_gain") or n.startswith("model.") for n in changes)
 
 
 class EsoNode(Node):
@@ -81,7 +87,7 @@ class EsoNode(Node):
         self.p = declare_specs(self, ESO_PARAMS + NODE_PARAMS, read_only=READ_ONLY, check=_check,
                                apply=self._retune)
         self._basis = model_of(self.p)
-        self._pull = modal_pull(ArmModel(self._basis), self.p["observer_modes"])
+        self._pull = modal_pull(ArmModel(self._basis), self.p["observer_modes"], self.p["pull_gain"])
         self.eso: ESO | None = None
         self._refusals = Refusals(self.get_logger().warning, "joint_states")
         self.gaps = 0  # samples that came more than one period after the last
@@ -100,14 +106,16 @@ class EsoNode(Node):
         self._state_sub = self.create_subscription(JointState, "joint_states", self._on_state, INPUT_QOS)
         self.sources = 0  # joint_states publishers matched, counted at each sample
         modes = self.p["observer_modes"]
-        pull = f"the pull of {modes} mode(s) from the model" if self._pull else "f estimated"
+        pull = f"the pull of {modes} mode(s) from the model, x {self.p['pull_gain']:g}" if modes else \
+            "f estimated (the paper's ESO)"
         self.get_logger().info(f"ESO omega0 = {self.p['omega0']:g} rad/s, b0 = {self.p['b0']:g}, h = "
                                f"{self.p['h']:g} s, {pull}; starts at the first joint_states' hub angle")
 
     def _retune(self, changes: dict, merged: dict) -> None:
         self._line.max_gap_ns = seconds_to_ns(merged["max_gap"])
-        if "observer_modes" in changes or any(name.startswith("model.") for name in changes):
-            self._pull = modal_pull(ArmModel(model_of(merged), basis=self._basis), merged["observer_modes"])
+        if _pull_changed(changes):
+            self._pull = modal_pull(ArmModel(model_of(merged), basis=self._basis), merged["observer_modes"],
+                                    merged["pull_gain"])
         if self.eso is not None:
             self.eso.retune(omega0=merged["omega0"], b0=merged["b0"], pull=self._pull)
 

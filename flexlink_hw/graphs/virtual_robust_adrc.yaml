@@ -37,7 +37,9 @@ parameters:
   eso:
     ros__parameters:
       # the bridge's joint_states come from the modal observer; 100 rad/s keeps the encoder's
-      # quantisation (1.5 mrad) out of f_hat better than 250 on this rig
+      # quantisation (1.5 mrad) out of f_hat better than 250 on this rig. The paper's ESO, no modes' pull:
+      # the FLEXGAGE's coupling is not identified, and the rig's law is hub-only (kf 0)
+      observer_modes: 0
       omega0: 100.0
       h: 0.001  # the published rate: the board's 1 kHz
       b0: 434.74  # b_hat = sqrt(b_min b_max) below; the FLEXGAGE model's b = 1/M_r* = 435

@@ -215,7 +215,7 @@ def simulate(config: RunConfig, progress: Callable[[float], None] | None = None)
     traj = make_trajectory(**config.trajectory)
     b0 = config.eso["b0"]
     eso = ESO(config.eso["omega0"], b0, h, x1=float(plant.q[0]),
-              pull=modal_pull(belief, config.eso["observer_modes"]))
+              pull=modal_pull(belief, config.eso["observer_modes"], config.eso["pull_gain"]))
     rng = np.random.default_rng(sim["seed"])
     # plain floats: numpy scalars in the per-sample arithmetic cost more than the observer update
     disturbance = (sim["disturbance_std"] * rng.standard_normal(steps)).tolist()

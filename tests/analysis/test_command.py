@@ -21,6 +21,7 @@ from flexlink.analysis.evaluate import observer_b0, reestimate
 from flexlink.bag import open_reader
 from flexlink.control import ESO
 from flexlink.metrics import estimation_rmse
+from flexlink.sim import run
 
 PNG = b"\x89PNG\r\n\x1a\n"
 
@@ -119,13 +120,17 @@ def test_offline_re_estimation_equals_the_core_eso_run_directly(capsys, bag10, s
     assert est["offline"][0]["x2"] == estimation_rmse(x[:, 1], sim10.dq[:, 0])
 
 
-def test_offline_at_the_recorded_bandwidth_reproduces_the_online_estimates(capsys, bag10, sim10):
-    run = load_run(bag10)
-    offline = reestimate(run, sim10.config.eso["omega0"], observer_b0(run), 1e-3)
-    np.testing.assert_array_equal(offline, sim10.est)
-    est = analyze_json(capsys, bag10, "--eso", "omega0=250")["runs"][0]["estimation"]
+def test_offline_at_the_recorded_bandwidth_reproduces_the_online_estimates(capsys, tmp_path):
+    """--eso re-runs the paper's ESO (no modes' pull: a bag does not say the observer's arm model), so a run
+    recorded on it is reproduced exactly; the default set's observer adds the pull (observer_modes)."""
+    sim = run("robust_adrc", duration=2.0, observer_modes=0, omega0=250.0)
+    bag = write_run(tmp_path / "paper_eso", sim)
+    data = load_run(bag)
+    offline = reestimate(data, 250.0, observer_b0(data), 1e-3)
+    np.testing.assert_array_equal(offline, sim.est)
+    est = analyze_json(capsys, bag, "--eso", "omega0=250")["runs"][0]["estimation"]
     assert est["online"] == {"omega0": [250.0], "x1": est["offline"][0]["x1"], "x2": est["offline"][0]["x2"],
-                             "samples": sim10.t.size}
+                             "samples": sim.t.size}
 
 
 def test_b0_option_replaces_the_recorded_b0(capsys, tmp_path, sim2):

@@ -10,16 +10,34 @@ import pytest
 from sensor_msgs.msg import JointState
 
 from flexlink.control import ESO, ESO_PARAMS
+from flexlink.control.eso import modal_pull
+from flexlink.model.arm import TABLE_I, ArmModel
 from flexlink.ros.convert import joint_state, to_ns
-from flexlink_control.eso_node import GATE_LOCKOUT, EsoNode
+from flexlink_control.eso_node import GATE_LOCKOUT, SETTLE, EsoNode
 from flexlink_msgs.msg import EsoEstimate
 
 NAMES = ["hub", "mode1", "mode2"]
 DEFAULTS = {s.name: s.default for s in ESO_PARAMS}
+Q_F, DQ_F = [1e-3, 0.0], [0.0, 0.0]  # the modal state every test sample carries
 
 
 def state(k: int, q_r: float, tau: float) -> JointState:
-    return joint_state(k * 1_000_000, NAMES, [q_r, 1e-3, 0.0], [0.1, 0.0, 0.0], tau)
+    return joint_state(k * 1_000_000, NAMES, [q_r, *Q_F], [0.1, *DQ_F], tau)
+
+
+class CoreEso:
+    """The core ESO as the node builds it from its defaults (the default set's pull of mode 1 of its Table I
+    model), fed the modal state of the test samples."""
+
+    def __init__(self, x1: float) -> None:
+        pull = modal_pull(ArmModel(TABLE_I), DEFAULTS["observer_modes"], DEFAULTS["pull_gain"])
+        self.eso = ESO(DEFAULTS["omega0"], DEFAULTS["b0"], DEFAULTS["h"], x1=x1, pull=pull)
+
+    def update(self, q_r: float, tau: float, periods: int = 1) -> tuple[float, float, float]:
+        return self.eso.update(q_r, tau, periods, [q_r, *Q_F], [0.1, *DQ_F])
+
+    def retune(self, **values) -> None:
+        self.eso.retune(**values)
 
 
 @pytest.fixture
@@ -41,7 +59,7 @@ def eso_graph(ros):
 
 def test_estimates_are_stamped_like_the_state_and_equal_the_core_eso(eso_graph):
     node, send, _ = eso_graph
-    core = ESO(DEFAULTS["omega0"], DEFAULTS["b0"], DEFAULTS["h"], x1=0.01)
+    core = CoreEso(x1=0.01)
     for k in range(5):
         msg = state(k, 0.01 + 1e-4 * k, 0.05 * k)
         est = send(msg, k + 1)
@@ -63,7 +81,7 @@ def test_estimates_are_stamped_like_the_state_and_equal_the_core_eso(eso_graph):
 def test_bad_joint_states_are_rejected_and_leave_the_estimate_unchanged(ros, eso_graph, bad, reason):
     node, send, estimates = eso_graph
     rosout = ros.rosout()
-    core = ESO(DEFAULTS["omega0"], DEFAULTS["b0"], DEFAULTS["h"], x1=0.0)
+    core = CoreEso(x1=0.0)
     send(state(0, 0.0, 0.0), 1)
     core.update(0.0, 0.0)
     send(state(1, 1e-3, 0.2), 2)
@@ -90,7 +108,7 @@ def test_a_repeated_stamp_gets_the_same_estimate_again(eso_graph):
 
 def test_retuning_omega0_and_b0_is_bumpless_and_acts_at_the_next_sample(ros, eso_graph):
     node, send, _ = eso_graph
-    core = ESO(DEFAULTS["omega0"], DEFAULTS["b0"], DEFAULTS["h"], x1=0.0)
+    core = CoreEso(x1=0.0)
     for k in range(3):
         send(state(k, 1e-4 * k, 0.1), k + 1)
         core.update(1e-4 * k, 0.1)
@@ -108,7 +126,7 @@ def test_retuning_omega0_and_b0_is_bumpless_and_acts_at_the_next_sample(ros, eso
 
 def test_a_gap_advances_the_observer_by_the_stamp_difference_and_a_far_future_stamp_is_refused(eso_graph):
     node, send, estimates = eso_graph
-    core = ESO(DEFAULTS["omega0"], DEFAULTS["b0"], DEFAULTS["h"], x1=0.01)
+    core = CoreEso(x1=0.01)
     send(state(0, 0.01, 0.0), 1)
     core.update(0.01, 0.0)
     est = send(state(3, 0.0102, 0.2), 2)  # samples 1 and 2 never came: three periods in one update
@@ -133,7 +151,7 @@ def test_a_real_gap_is_bridged_once_the_next_sample_follows_it(eso_graph):
     # the next one, 1 ms later, shows time moved on, and both are used: the observer crosses the gap with
     # the gap's own discretisation and keeps its state (no restart, no bump)
     node, send, estimates = eso_graph
-    core = ESO(DEFAULTS["omega0"], DEFAULTS["b0"], DEFAULTS["h"], x1=0.01)
+    core = CoreEso(x1=0.01)
     for k in range(3):
         send(state(k, 0.01 + 1e-4 * k, 0.2), k + 1)
         core.update(0.01 + 1e-4 * k, 0.2)
@@ -153,20 +171,20 @@ def test_a_gap_beyond_the_restart_gap_restarts_the_observer_at_the_measured_angl
     stall(0.2)  # longer than max_gap: what the time line needs to take a jump for a restart
     send.publish(state(5001, 0.5, 0.0))  # 5 s later: a restarted plant
     est = send(state(5002, 0.5, 0.0), 4)
-    restarted = ESO(DEFAULTS["omega0"], DEFAULTS["b0"], DEFAULTS["h"], x1=0.5)
+    restarted = CoreEso(x1=0.5)
     restarted.update(0.5, 0.0)
     assert (est.x1_hat, est.x2_hat, est.f_hat) == restarted.update(0.5, 0.0)
 
 
 def stamped(ns: int, q_r: float, tau: float) -> JointState:
-    return joint_state(ns, NAMES, [q_r, 1e-3, 0.0], [0.1, 0.0, 0.0], tau)
+    return joint_state(ns, NAMES, [q_r, *Q_F], [0.1, *DQ_F], tau)
 
 
 def test_a_second_arm_s_samples_are_refused_and_ours_go_on_being_used(ros, eso_graph):
     # a second plant on the domain, at rest 0.3 rad away, stamped between our samples: its stamps fit the
     # time line, its angles do not fit the observer's arm
     node, send, estimates = eso_graph
-    core = ESO(DEFAULTS["omega0"], DEFAULTS["b0"], DEFAULTS["h"], x1=0.0)
+    core = CoreEso(x1=0.0)
     send(state(0, 0.0, 0.1), 1)  # the observer has a state before the second arm appears
     core.update(0.0, 0.1)
     second = ros.publisher(JointState, "joint_states")
@@ -191,8 +209,9 @@ def test_an_observer_with_no_state_takes_no_sample_while_there_are_two_publisher
     ros.wait_for(lambda: node.rejected == 1, what="the sample refused")
     ros.helper.destroy_publisher(second)
     ros.wait_for(lambda: node._state_sub.get_publisher_count() == 1, what="the eso saw it gone")
-    est = send(state(1, 1e-3, 0.0), 1)
-    assert to_ns(est.header.stamp) == 1_000_000 and est.x1_hat == 1e-3 and len(estimates) == 1
+    est = send(state(1, 1e-3, 0.0), 1)  # the first estimate: an observer started at this sample
+    assert to_ns(est.header.stamp) == 1_000_000 and len(estimates) == 1
+    assert (est.x1_hat, est.x2_hat, est.f_hat) == CoreEso(x1=1e-3).update(1e-3, 0.0)
 
 
 def test_after_a_lockout_of_unfitting_samples_the_observer_restarts_at_a_confirmed_sample(ros, eso_graph):
@@ -208,7 +227,8 @@ def test_after_a_lockout_of_unfitting_samples_the_observer_restarts_at_a_confirm
     ros.wait_for(lambda: node.eso is None, what="the observer restarted")
     est = send(state(GATE_LOCKOUT + 1, 3.0, 0.0), 2)  # it confirms the candidate
     assert node.rejected == GATE_LOCKOUT - 1
-    assert to_ns(est.header.stamp) == (GATE_LOCKOUT + 1) * 1_000_000 and est.x1_hat == 3.0
+    assert to_ns(est.header.stamp) == (GATE_LOCKOUT + 1) * 1_000_000
+    assert (est.x1_hat, est.x2_hat, est.f_hat) == CoreEso(x1=3.0).update(3.0, 0.0)  # restarted there
 
 
 def test_a_hub_already_turning_when_the_observer_starts_is_not_refused_as_another_arm(ros, eso_graph):
@@ -217,26 +237,27 @@ def test_a_hub_already_turning_when_the_observer_starts_is_not_refused_as_anothe
     # has converged (SETTLE) a sample is judged by what the hub can turn since the last one
     node, send, estimates = eso_graph
     speed = 15.0
-    for k in range(60):  # one at a time (the input queue keeps the newest 10)
+    n = round(2 * SETTLE / (DEFAULTS["omega0"] * DEFAULTS["h"]))  # twice the settling: the rate converged
+    for k in range(n):  # one at a time (the input queue keeps the newest 10)
         send.publish(state(k, speed * k * 1e-3, 0.0))
         ros.wait_for(lambda k=k: len(estimates) + node.rejected > k, what=f"sample {k} judged")
-    assert node.rejected == 0 and len(estimates) == 60
+    assert node.rejected == 0 and len(estimates) == n
     assert estimates.snapshot()[-1].x2_hat == pytest.approx(speed, rel=0.01)
 
 
 def test_with_observer_modes_the_estimate_is_the_core_eso_with_the_models_pull(ros):
-    """observer_modes (flexlink.control.eso): the node computes the first mode's pull with its model.* arm
-    and the sample's modal coordinates; its estimates equal the core ESO's with modal_pull of that arm, and
-    switching the pull off at run time keeps f_hat continuous."""
+    """observer_modes (flexlink.control.eso): the node computes the first mode's pull with its model.* arm,
+    scaled by pull_gain, and the sample's modal coordinates; its estimates equal the core ESO's with
+    modal_pull of that arm, and switching the pull off at run time keeps f_hat continuous."""
     from flexlink.control.eso import modal_pull
     from flexlink.model.arm import TABLE_I, ArmModel
 
     estimates = ros.recorder(EsoEstimate, "eso/estimate")
     pub = ros.publisher(JointState, "joint_states")
-    ros.node(EsoNode, observer_modes=1, omega0=50.0, **{"model.Mc": 1.0})
+    ros.node(EsoNode, observer_modes=1, pull_gain=1.2, omega0=50.0, **{"model.Mc": 1.0})
     ros.wait_for(lambda: pub.get_subscription_count() >= 1 and estimates.sub.get_publisher_count() >= 1,
                  what="the eso connected")
-    pull = modal_pull(ArmModel(TABLE_I.replace(Mc=1.0)), 1)
+    pull = modal_pull(ArmModel(TABLE_I.replace(Mc=1.0)), 1, 1.2)
     assert pull[0] != 0.0 and not any(pull[1:])
     core = ESO(50.0, DEFAULTS["b0"], DEFAULTS["h"], x1=0.01, pull=pull)
     for k in range(6):
@@ -260,4 +281,4 @@ def test_observer_modes_beyond_the_models_modes_is_refused_with_the_reason(ros):
     ros.node(EsoNode)
     result = ros.set_param("eso", "observer_modes", 3)
     assert not result.successful and "has 2 modes" in result.reason
-    assert ros.get_param("eso", "observer_modes") == 0
+    assert ros.get_param("eso", "observer_modes") == DEFAULTS["observer_modes"]

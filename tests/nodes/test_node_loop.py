@@ -6,10 +6,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from flexlink.control import ESO_PARAMS
 from flexlink.ros.convert import to_ns
 from flexlink.sim import run as batch_run
 
 H_NS = 1_000_000
+ESO_DEFAULTS = {spec.name: spec.default for spec in ESO_PARAMS}
 
 
 def _arrays(out: dict) -> dict[str, np.ndarray]:
@@ -106,7 +108,7 @@ def test_retuning_through_the_parameter_service_changes_the_running_loop(ros):
     tuned = ros.lockstep(0.4, during=retune)
     est = np.array([m.omega0 for m in tuned["eso/estimate"]])
     k = changed_at["step"]
-    assert set(est[:100]) == {250.0} and est[-1] == 150.0
+    assert set(est[:100]) == {ESO_DEFAULTS["omega0"]} and est[-1] == 150.0
     switch = int(np.argmax(est == 150.0))
     assert 100 <= switch <= k + 1 and set(est[switch:]) == {150.0}
     untouched = batch_run("robust_adrc", duration=0.4)

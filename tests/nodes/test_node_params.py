@@ -83,7 +83,7 @@ def test_start_up_only_parameters_are_read_only_at_run_time(ros):
     ros.node(TrajectoryNode)
     assert ros.set_param("trajectory", "q1", 1.0).successful
     assert "q1" in {s.name for s in TRAJECTORY_PARAMS}
-    assert {s.name for s in ESO_PARAMS} == {"omega0", "b0", "h", "observer_modes"}
+    assert {s.name for s in ESO_PARAMS} == {"omega0", "b0", "h", "observer_modes", "pull_gain"}
 
 
 def test_the_parameter_tables_in_docs_nodes_md_are_current():

@@ -48,9 +48,14 @@ def zoh_double_integrator(x: float, v: float, acc: float, h: float) -> tuple[flo
     return x + h * v + 0.5 * h * h * acc, v + h * acc
 
 
-def test_default_params_are_the_papers_bandwidth_and_the_default_sets_b_hat():
+def test_default_params_are_the_default_sets_observer_and_b_hat_and_the_paper_keeps_its_eso():
+    from flexlink.control.presets import DEFAULT, PAPER, PAPER_EXPERIMENT
+
     specs = {s.name: s for s in ESO_PARAMS}
-    assert specs["omega0"].default == 250.0  # Section 4, Tables II-III
+    assert (specs["omega0"].default, specs["observer_modes"].default, specs["pull_gain"].default) == (
+        DEFAULT["omega0"], DEFAULT["observer_modes"], DEFAULT["pull_gain"]) == (50.0, 1, 1.2)
+    for paper in (PAPER, PAPER_EXPERIMENT):  # Section 4, Tables II-III; the paper's ESO, no modes' pull
+        assert (paper["omega0"], paper["observer_modes"]) == (250.0, 0)
     assert specs["b0"].default == pytest.approx(math.sqrt(40.0 * 55.0))  # b_hat of presets.DEFAULT
     assert specs["h"].default == 1e-3
 
@@ -245,6 +250,22 @@ def test_modal_pull_is_the_hub_row_of_the_arm_at_rest_for_the_lowest_modes(zeta)
     assert not any(modal_pull(model, 0))
     with pytest.raises(ParameterError, match="has 2 modes"):
         modal_pull(model, 3)
+
+
+def test_a_pull_gain_g_is_the_pull_of_a_link_g_times_as_stiff_and_out_of_range_is_refused():
+    """modal_pull's gain (pull_gain): the hub row of M0^-1 K scales with EI (M0 and the normalised mode
+    shapes do not depend on it), so without damping g times the model's pull is the pull of the arm with EI
+    times g, computed in the model's mode basis."""
+    from flexlink.control.eso import modal_pull
+    from flexlink.model.arm import TABLE_I, ArmModel
+
+    model = ArmModel(TABLE_I)
+    stiffer = ArmModel(TABLE_I.replace(EI=1.2 * TABLE_I.EI), basis=TABLE_I)
+    np.testing.assert_allclose(modal_pull(model, 2, 1.2), modal_pull(stiffer, 2), rtol=1e-12)
+    assert modal_pull(model, 1, 0.0) == (0.0, 0.0, 0.0, 0.0)
+    for bad in (-0.1, 3.5, math.nan):
+        with pytest.raises(ParameterError, match="pull_gain"):
+            modal_pull(model, 1, bad)
 
 
 def test_with_the_pull_as_input_x3_is_only_what_the_model_misses():

@@ -25,6 +25,7 @@ from flexlink.control import (
     make_law,
     satisfies_a2,
 )
+from flexlink.control.eso import ESO_PARAMS
 from flexlink.control.presets import DEFAULT, PAPER
 from flexlink.errors import ControlError, ParameterError
 from flexlink.model.arm import ArmModel, ArmParameters
@@ -33,6 +34,7 @@ from flexlink.trajectory import Quintic, RefSample, Sine
 COUPLING = ArmModel(ArmParameters.from_values()).coupling  # m = M_rf / I_t of the Table I arm
 
 H = 1e-3
+ESO_NAMES = {spec.name for spec in ESO_PARAMS}  # a preset's observer entries, not the law's
 B_MIN, B_MAX = 4.0 / 3.0, 3.0  # b_hat = 2, beta = 1.5
 B_HAT, BETA = 2.0, 1.5
 
@@ -279,7 +281,7 @@ def test_saturation_clips_and_flags(name):
 
 
 def test_set_params_refusal_leaves_params_unchanged():
-    law = make_law("robust_adrc", **{k: v for k, v in PAPER.items() if k != "omega0"})
+    law = make_law("robust_adrc", **{k: v for k, v in PAPER.items() if k not in ESO_NAMES})
     before = law.params
     ref, est = RefSample(0.1, 0.0, 0.0), (0.0, 0.0, 0.0)
     out_before = law.compute(ref, est)
@@ -308,7 +310,7 @@ def test_integer_accepted_for_float_param():
 def test_make_law_defaults_names_and_errors():
     law = make_law("robust_adrc", coupling=COUPLING)
     assert {k: law.params[k] for k in ("Ks", "lam", "epsilon", "b_min", "b_max", "phi", "kf")} == {
-        k: v for k, v in DEFAULT.items() if k != "omega0"}
+        k: v for k, v in DEFAULT.items() if k not in ESO_NAMES}
     assert make_law("ladrc", coupling=COUPLING).name == "ladrc"
     with pytest.raises(ParameterError, match="kf > 0 needs the link's coupling"):
         make_law("ladrc")

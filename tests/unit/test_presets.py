@@ -45,8 +45,11 @@ def test_lyapunov_function_decreases_until_the_sliding_surface_is_reached(phi, K
     # Start 0.05 rad off the reference, so s(0) = -lam * 0.05 = -2 rad/s. With (26) satisfied,
     # s ds/dt <= -(Ks/beta)|s| outside the boundary layer: V = s^2/2 falls at every sample until |s| enters
     # it (phi > 0) or the O(h) switching band of the relay (phi = 0: a few h k), no later than
-    # beta |s(0)| / Ks.
-    r = run("robust_adrc", duration=4.0, q0=0.05, phi=phi, Ks=Ks)
+    # beta |s(0)| / Ks. The relay on the paper's ESO (250 rad/s): (26) needs |f - f_hat| within Ks's margin,
+    # and the default set's observer (50 rad/s, the modes' pull) lags the reach by up to 2.8 rad/s^2, beyond
+    # a relay of 1 (the boundary layer's Ks = 10 covers it)
+    eso = {"omega0": 250.0, "observer_modes": 0} if phi == 0.0 else {}
+    r = run("robust_adrc", duration=4.0, q0=0.05, phi=phi, Ks=Ks, **eso)
     V = 0.5 * r.s**2
     assert r.s[0] == pytest.approx(-DEFAULT["lam"] * 0.05)
     reached = int(np.argmax(np.abs(r.s) < (band or phi)))

@@ -63,14 +63,23 @@ def test_hub_only_robust_adrc_tracks_the_default_move_to_well_under_a_milliradia
     assert not r.saturated.any()
 
 
+def paper_eso(law: str) -> dict:
+    """The default set before the modes' pull: the paper's ESO at its 250 rad/s (robust ADRC: Ks 40)."""
+    return {"observer_modes": 0, "omega0": 250.0, **({"Ks": 40.0} if law == "robust_adrc" else {})}
+
+
 @pytest.mark.parametrize("law", ["robust_adrc", "ladrc"])
 def test_default_set_lets_the_hub_yield_to_damp_the_link_and_settles(law):
     # kf = 30: on the composite surface the hub error follows kf m.q_f / lam during the move (measured
-    # 1.75-1.78 mrad at most), the price of taking energy out of the link; it settles as the link does
-    # (SSE at 10 s 1.5e-4 robust, 2.2e-4 LADRC)
+    # 1.6-1.7 mrad at most), the price of taking energy out of the link; it settles as the link does (q_r SSE
+    # at 10 s 7e-6 robust, 3.3e-5 LADRC; q_f1 SSE 1.2e-5 m, 5.5e-5 m)
     m = run(law).metrics()
     assert m["q_r"]["MAE"] < 2.5e-3 and m["q_r"]["SSE"] < 3e-4
-    assert m["q_f1"]["MAE"] < run(law, kf=0.0).metrics()["q_f1"]["MAE"]
+    assert m["q_f1"]["SSE"] < 1e-4
+    # on the paper's ESO, kf is what takes the energy out of the link (with the modes' pull the observer
+    # does too: test_with_the_modes_pull_the_undamped_first_mode_decays_without_kf)
+    paper = run(law, **paper_eso(law)).metrics()
+    assert paper["q_f1"]["MAE"] < run(law, **paper_eso(law), kf=0.0).metrics()["q_f1"]["MAE"]
 
 
 def test_paper_set_saturates_and_barely_tracks_on_the_modelled_arm():
@@ -99,8 +108,10 @@ def test_eso_estimates_track_the_plant_in_closed_loop():
 
 
 def test_payload_change_mid_run_is_rejected_by_the_robust_law():
-    r = run("robust_adrc", payload_time=2.0, payload_Mc=0.6, kf=0.0)
-    assert r.metrics()["q_r"]["MAE"] < 2e-4
+    # the payload doubles mid-move (0.3 -> 0.6 kg at 2 s): the hub-only law's worst error grows by 11 %
+    # (2.44e-4 -> 2.71e-4 rad measured), well under a milliradian
+    changed = run("robust_adrc", payload_time=2.0, payload_Mc=0.6, kf=0.0).metrics()["q_r"]["MAE"]
+    assert changed < 1.25 * run("robust_adrc", kf=0.0).metrics()["q_r"]["MAE"] and changed < 4e-4
 
 
 def test_run_config_routes_names_to_their_groups():
@@ -170,17 +181,26 @@ def _peak(r, start: float, end: float) -> float:
 
 @pytest.mark.parametrize("law", ["robust_adrc", "ladrc"])
 def test_eso_loops_pump_the_undamped_first_mode(law):
-    # Finding: on the paper's undamped model (zeta = 0) the ESO-based loops add negative damping to mode 1;
-    # the residual vibration after the move grows (the 10 s default run only shows its start).
-    r = run(law, duration=20.0, kf=0.0)
+    # Finding: on the paper's undamped model (zeta = 0) the loops on the paper's ESO add negative damping to
+    # mode 1; the residual vibration after the move grows (the 10 s default run only shows its start).
+    r = run(law, duration=20.0, kf=0.0, **paper_eso(law))
     assert _peak(r, 15.0, 20.0) > 3 * _peak(r, 5.0, 10.0)
 
 
 @pytest.mark.parametrize("law", ["robust_adrc", "ladrc"])
+def test_with_the_modes_pull_the_undamped_first_mode_decays_without_kf(law):
+    # the default set's observer computes mode 1's pull (pull_gain 1.2) instead of chasing it in f_hat: the
+    # loop no longer pumps the mode (peak 4.6e-4 m in 5-10 s, 2e-7 m or less in 15-20 s, measured); kf is
+    # kept for what the model gets wrong (tests/unit/test_stability.py, the model-error set)
+    r = run(law, duration=20.0, kf=0.0)
+    assert _peak(r, 15.0, 20.0) < 0.01 * _peak(r, 5.0, 10.0)
+
+
+@pytest.mark.parametrize("law", ["robust_adrc", "ladrc"])
 def test_modal_damping_makes_the_vibration_decay_on_the_undamped_model(law):
-    r = run(law, duration=20.0)  # zeta = 0, the default kf = 20 (LADRC decays slower: 0.57x in 10 s)
+    r = run(law, duration=20.0, **paper_eso(law))  # zeta = 0, the default kf = 30, on the paper's ESO
     assert _peak(r, 15.0, 20.0) < 0.8 * _peak(r, 5.0, 10.0)
-    assert _peak(r, 15.0, 20.0) < 0.05 * _peak(run(law, duration=20.0, kf=0.0), 15.0, 20.0)
+    assert _peak(r, 15.0, 20.0) < 0.05 * _peak(run(law, duration=20.0, kf=0.0, **paper_eso(law)), 15.0, 20.0)
 
 
 @pytest.mark.parametrize("law", ["robust_adrc", "ladrc", "computed_torque"])

@@ -63,7 +63,8 @@ def nonlinear_loop(config: RunConfig, x0: np.ndarray, steps: int, delay: int, r:
         else {"coupling": model.coupling}
     )
     law = make_law(config.law, **config.law_params, **extra)
-    eso = ESO(config.eso["omega0"], config.eso["b0"], H, pull=modal_pull(model, config.eso["observer_modes"]))
+    eso = ESO(config.eso["omega0"], config.eso["b0"], H,
+              pull=modal_pull(model, config.eso["observer_modes"], config.eso["pull_gain"]))
     observer = StateObserver(model, H) if config.law == "computed_torque" else None
     pending, applied = [0.0] * delay, 0.0
     states = []
@@ -90,6 +91,9 @@ def nonlinear_loop(config: RunConfig, x0: np.ndarray, steps: int, delay: int, r:
         # the laws and the observer on the Table I model, the plant's EI 20 % lower and the payload 1 kg
         ("robust_adrc", {"observer_modes": 1, "omega0": 50.0, "lam": 40.0, "Ks": 10.0, "EI": 10.28, "Mc": 1.0,
                          "model.EI": 12.85, "model.Mc": 0.3}, 0, 1.0),
+        # the pull designed for a stiffer link, the plant's EI 20 % higher than the model's
+        ("robust_adrc", {"observer_modes": 1, "pull_gain": 1.2, "omega0": 50.0, "lam": 40.0, "Ks": 10.0,
+                         "EI": 15.42, "model.EI": 12.85}, 1, 1.0),
     ],
 )
 def test_loop_matrix_reproduces_the_batch_loop_from_a_small_deflection(law, params, delay, r):
@@ -127,19 +131,27 @@ def envelope_rate(r: SimResult, mode: int, a: float, b: float) -> float:
     return math.log(peak[1] / peak[0]) / (2.0 * (b - a))
 
 
+# the paper's ESO at its 250 rad/s (the default set's observer computes the modes' pull instead)
+PAPER_ESO = {"observer_modes": 0, "omega0": 250.0}
+
 # law, parameters, expected verdict, simulated seconds and the two windows where the dominant pole rules
 # the response (for the growing boundary-layer cases: before |s| leaves the layer phi)
 GRID = [
-    ("ladrc", {"kf": 0.0}, False, 12.0, (6.0, 10.0)),
-    ("ladrc", {"kf": 20.0}, True, 12.0, (6.0, 10.0)),
-    ("ladrc", {"kf": 0.0, "zeta": 0.03}, True, 12.0, (6.0, 10.0)),
-    ("ladrc", {"kf": 100.0}, False, 30.0, (20.0, 28.0)),  # mode 1 decays, mode 2 is destabilised
-    ("robust_adrc", {"phi": 0.05, "Ks": 1.0, "kf": 0.0}, False, 12.0, (3.0, 7.0)),
-    ("robust_adrc", {"phi": 0.05, "Ks": 1.0, "kf": 20.0}, False, 12.0, (6.0, 10.0)),  # Ks/phi = 20: soft
-    ("robust_adrc", {"phi": 0.01, "Ks": 1.0, "kf": 20.0}, True, 12.0, (6.0, 10.0)),
-    ("robust_adrc", {"phi": 0.05, "Ks": 1.0, "kf": 20.0, "zeta": 0.03}, False, 12.0, (6.0, 10.0)),
+    ("ladrc", {**PAPER_ESO, "kf": 0.0}, False, 12.0, (6.0, 10.0)),
+    ("ladrc", {**PAPER_ESO, "kf": 20.0}, True, 12.0, (6.0, 10.0)),
+    ("ladrc", {**PAPER_ESO, "kf": 0.0, "zeta": 0.03}, True, 12.0, (6.0, 10.0)),
+    ("ladrc", {**PAPER_ESO, "kf": 100.0}, False, 30.0, (20.0, 28.0)),  # mode 1 decays, mode 2 destabilised
+    ("robust_adrc", {**PAPER_ESO, "phi": 0.05, "Ks": 1.0, "kf": 0.0}, False, 12.0, (3.0, 7.0)),
+    ("robust_adrc", {**PAPER_ESO, "phi": 0.05, "Ks": 1.0, "kf": 20.0}, False, 12.0, (6.0, 10.0)),  # soft
+    ("robust_adrc", {**PAPER_ESO, "phi": 0.01, "Ks": 1.0, "kf": 20.0}, True, 12.0, (6.0, 10.0)),
+    ("robust_adrc", {**PAPER_ESO, "phi": 0.05, "Ks": 1.0, "kf": 20.0, "zeta": 0.03}, False, 12.0,
+     (6.0, 10.0)),
+    ("robust_adrc", {**PAPER_ESO, "Ks": 40.0}, True, 12.0, (6.0, 10.0)),  # the set before the modes' pull
+    ("robust_adrc", {**PAPER_ESO, "Ks": 40.0, "Mc": 1.0}, True, 20.0, (10.0, 16.0)),  # mode 1 at 4.4 rad/s
     ("robust_adrc", {}, True, 12.0, (6.0, 10.0)),  # the default set
-    ("robust_adrc", {"Mc": 1.0}, True, 20.0, (10.0, 16.0)),  # mode 1 at 4.4 rad/s: longer windows
+    ("ladrc", {}, True, 12.0, (6.0, 10.0)),
+    ("robust_adrc", {"Mc": 1.0}, True, 20.0, (10.0, 16.0)),
+    ("robust_adrc", {"pull_gain": 0.8}, False, 12.0, (6.0, 10.0)),  # the pull under-cancelled
     ("computed_torque", {}, True, 12.0, (6.0, 10.0)),
     ("computed_torque", {"zeta": 0.03}, True, 12.0, (6.0, 10.0)),
 ]
@@ -161,18 +173,19 @@ def test_verdict_and_growth_rate_agree_with_the_batch_simulation(law, params, st
 
 def test_without_modal_damping_the_first_mode_is_left_near_its_clamped_frequency_and_pumped():
     omega_1 = ArmModel(TABLE_I).omega_clamped[0]
-    hub_only = certify(RunConfig.from_values("ladrc", kf=0.0)).poles[0]
+    hub_only = certify(RunConfig.from_values("ladrc", **PAPER_ESO, kf=0.0)).poles[0]
     assert hub_only.dominant == "mode1" and hub_only.magnitude > 1.0
     assert hub_only.frequency == pytest.approx(omega_1, rel=0.02)  # the hub acts as a clamp
-    damped = [p for p in certify(RunConfig.from_values("ladrc", kf=20.0)).poles if p.dominant == "mode1"]
+    damped = [p for p in certify(RunConfig.from_values("ladrc", **PAPER_ESO, kf=20.0)).poles
+              if p.dominant == "mode1"]
     assert max(p.magnitude for p in damped) < 1.0
 
 
 @pytest.mark.parametrize(("kf", "stable"), [(20.0, True), (0.0, False)])
 def test_relay_verdict_agrees_with_the_default_move(kf, stable):
-    cert = certify(RunConfig.from_values("robust_adrc", phi=0.0, Ks=1.0, kf=kf))
+    cert = certify(RunConfig.from_values("robust_adrc", **PAPER_ESO, phi=0.0, Ks=1.0, kf=kf))
     assert cert.relay is not None and cert.stable is stable
-    r = run("robust_adrc", duration=30.0, phi=0.0, Ks=1.0, kf=kf)
+    r = run("robust_adrc", duration=30.0, **PAPER_ESO, phi=0.0, Ks=1.0, kf=kf)
     E = mode_energy(r, 1)
     late, early = (float(np.max(E[(r.t >= t) & (r.t < t + 5.0)])) for t in (25.0, 10.0))
     assert (late < 0.5 * early) if stable else (late > 2.0 * early)
@@ -187,7 +200,7 @@ def test_relay_chatter_is_the_predicted_period_two_limit_cycle():
 
 
 def test_a_law_without_position_feedback_is_marginal_with_an_integrator():
-    cert = certify(RunConfig.from_values("robust_adrc", phi=0.05, Ks=0.0))  # s has no reaching term
+    cert = certify(RunConfig.from_values("robust_adrc", **PAPER_ESO, phi=0.05, Ks=0.0))  # no reaching term
     assert not cert.stable and cert.verdict.startswith("marginal")
     assert cert.poles[0].note.startswith("integrator") and cert.poles[0].z == pytest.approx(1.0, abs=1e-9)
     assert cert.delay_margin is None and cert.b_ratio_range is None
@@ -215,7 +228,8 @@ def run_cli(capsys, *argv: str) -> tuple[int, str, str]:
 
 
 def test_cli_json_reports_an_unstable_loop_with_exit_3(capsys):
-    code, out, _ = run_cli(capsys, "stability", "--law", "ladrc", "kf=0", "--json")
+    code, out, _ = run_cli(capsys, "stability", "--law", "ladrc", "kf=0", "observer_modes=0", "omega0=250",
+                           "--json")
     assert code == 3  # a script gates on the verdict (README "Command line")
     data = json.loads(out)
     assert data["stable"] is False and data["law"] == "ladrc" and data["preset"] == "default"
@@ -277,4 +291,23 @@ def test_encoder_noise_bounds_the_quantised_default_move_and_an_unstable_loop_ha
     cert = certify(RunConfig.from_values("robust_adrc", encoder_counts=4096))
     measured = float(np.sqrt(np.mean(np.diff(run("robust_adrc", encoder_counts=4096).tau) ** 2)))
     assert 0.5 * cert.noise.torque_change_rms < measured < cert.noise.torque_change_rms
-    assert certify(RunConfig.from_values("ladrc", kf=0.0)).noise is None
+    assert certify(RunConfig.from_values("ladrc", **PAPER_ESO, kf=0.0)).noise is None
+
+
+QUIET = {"observer_modes": 1, "omega0": 50.0, "lam": 40.0, "Ks": 10.0}
+TABLE_I_MODEL = {"model.EI": 12.85, "model.Mc": 0.3, "model.I_M": 0.02}
+
+
+@pytest.mark.parametrize("truth", [{"EI": 10.28}, {"EI": 15.42}, {"Mc": 0.0}, {"Mc": 1.0}, {"I_M": 0.016},
+                                   {"I_M": 0.024}])
+def test_the_quiet_set_with_the_pull_designed_for_a_stiffer_link_holds_the_model_error_set(truth):
+    """The quiet observer set with pull_gain 1.2 on the Table I model, against arms whose EI, payload or hub
+    inertia differ by 20 % (EI, I_M) or by the payload range (Mc 0 and 1 kg): stable with a delay margin of
+    at least 8 samples in every one, where the model's own pull (gain 1) loses mode 1 to a link 20 % stiffer.
+    (The batch loop agrees: test_loop_matrix_reproduces_the_batch_loop_from_a_small_deflection.)"""
+    cert = certify(RunConfig.from_values("robust_adrc", **QUIET, pull_gain=1.2, **truth, **TABLE_I_MODEL))
+    assert cert.stable and cert.delay_margin is not None and cert.delay_margin >= 8, cert.table()
+    if truth == {"EI": 15.42}:
+        plain = certify(RunConfig.from_values("robust_adrc", **QUIET, pull_gain=1.0, **truth,
+                                              **TABLE_I_MODEL))
+        assert not plain.stable and "mode1" in plain.verdict

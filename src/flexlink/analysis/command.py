@@ -50,7 +50,8 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--report", metavar="DIR", help="write figures and report.md into DIR")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of tables")
     p.add_argument("--eso", metavar="omega0=LIST",
-                   help="re-run the core ESO offline for each bandwidth, e.g. omega0=150,200,250")
+                   help="re-run the paper's ESO (no modes' pull) offline for each bandwidth, e.g. "
+                        "omega0=150,200,250")
     p.add_argument("--b0", type=float, help="b0 of the offline ESO (default: as recorded on eso/estimate)")
     p.add_argument("--namespace", metavar="NS",
                    help="analyse the graph in namespace NS when a bag holds several (e.g. /arm1)")

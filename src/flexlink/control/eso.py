@@ -33,15 +33,19 @@ if TYPE_CHECKING:
     from flexlink.model.arm import ArmModel
 
 ESO_PARAMS: tuple[ParamSpec, ...] = (
-    ParamSpec("omega0", DEFAULT["omega0"], "observer bandwidth: triple pole at -omega0 (eq. 19); default "
-              "from the paper's Section 4", "rad/s", low=0.0, low_open=True),
+    ParamSpec("omega0", DEFAULT["omega0"], "observer bandwidth: triple pole at -omega0 (eq. 19); the "
+              "default set's, with the modes' pull (the paper's Section 4: 250, without)", "rad/s", low=0.0,
+              low_open=True),
     ParamSpec("b0", math.sqrt(DEFAULT["b_min"] * DEFAULT["b_max"]), "nominal input gain b_hat = 1/M_r* used "
               "by the observer; default: b_hat = sqrt(b_min b_max) of the default set",
               "rad/(N m s^2)", low=0.0, low_open=True),
     ParamSpec("h", 1e-3, "sample period (1 kHz control)", "s", low=0.0, low_open=True),
-    ParamSpec("observer_modes", 0, "modes whose pull on the hub the observer computes from the measured "
-              "modal state, with the arm model, instead of estimating it in f (0: the paper's ESO)", "",
-              low=0, high=4),
+    ParamSpec("observer_modes", DEFAULT["observer_modes"], "modes whose pull on the hub the observer "
+              "computes from the measured modal state, with the arm model, instead of estimating it in f (0: "
+              "the paper's ESO)", "", low=0, high=4),
+    ParamSpec("pull_gain", DEFAULT["pull_gain"], "the modelled pull scaled by this (observer_modes > 0): "
+              "above 1 designs it for a link stiffer than its model (the pull is proportional to EI)", "",
+              low=0.0, high=3.0),
 )
 _SPEC = {spec.name: spec for spec in ESO_PARAMS}
 
@@ -103,13 +107,22 @@ def _pull_of(pull: tuple[float, ...], q: Sequence[float] | None, dq: Sequence[fl
     return p
 
 
-def modal_pull(model: ArmModel, modes: int) -> tuple[float, ...]:
-    """The ESO's ``pull`` for ``observer_modes`` = ``modes``: the hub-pull coefficients of the lowest
-    ``modes`` modes of ``model`` (:attr:`~flexlink.model.arm.ArmModel.hub_pull`), zero for the others."""
+def modal_pull(model: ArmModel, modes: int, gain: float = 1.0) -> tuple[float, ...]:
+    """The ESO's ``pull`` for ``observer_modes`` = ``modes``: ``gain`` times the hub-pull coefficients of
+    the lowest ``modes`` modes of ``model`` (:attr:`~flexlink.model.arm.ArmModel.hub_pull`), zero for the
+    others.
+
+    ``gain`` (``pull_gain``): the stiffness part of the pull is proportional to EI (the mode shapes of the
+    normalised beam do not depend on it), so a gain g is the pull of a link g times as stiff as the model.
+    The loop tolerates a link softer than its model far better than a stiffer one: with the model's own
+    pull (g = 1) the quiet observer set loses mode 1 at EI +20 % (it grows at 0.15 1/s) while EI -20 % keeps
+    a delay margin of 9 samples; designed for the stiff end (g = 1.2) it is stable from EI -20 % to +20 %
+    with a delay margin of 9-10 samples (`flexlink stability`, docs/stability.md)."""
     if not 0 <= modes < model.n:
         raise ParameterError(f"observer_modes: the arm model has {model.n - 1} modes, got {modes}")
+    gain = float(_SPEC["pull_gain"].check(gain))
     p_q, p_dq = model.hub_pull
-    return tuple(c if i % (model.n - 1) < modes else 0.0 for i, c in enumerate((*p_q, *p_dq)))
+    return tuple(gain * c if i % (model.n - 1) < modes else 0.0 for i, c in enumerate((*p_q, *p_dq)))
 
 
 class ESO:

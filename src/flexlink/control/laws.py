@@ -185,10 +185,10 @@ ROBUST_ADRC_PARAMS: tuple[ParamSpec, ...] = (
 )
 
 LADRC_PARAMS: tuple[ParamSpec, ...] = (
-    ParamSpec("omega_c", 80.0, "closed-loop bandwidth: double pole at -omega_c (default: omega0/3 with "
-              "omega0 = 250, the fast end of Gao's omega0 = 3..5 omega_c; the paper gives none, and on the "
-              "Table I arm 50 rad/s tracks ten times worse, 20-30 rad/s excite the link)", "rad/s",
-              low=0.0, low_open=True),
+    ParamSpec("omega_c", 80.0, "closed-loop bandwidth: double pole at -omega_c (default: omega0/3 of the "
+              "paper's ESO at 250, the fast end of Gao's omega0 = 3..5 omega_c; the paper gives none; there "
+              "50 rad/s tracks ten times worse and 20-30 excite the link; with the modes' pull the observer "
+              "runs at 50 below it, certified stable)", "rad/s", low=0.0, low_open=True),
     ParamSpec("b0", math.sqrt(DEFAULT["b_min"] * DEFAULT["b_max"]), "nominal input gain (default: b_hat = "
               "sqrt(b_min b_max) of the default set)", "rad/(N m s^2)", low=0.0, low_open=True),
     KF,

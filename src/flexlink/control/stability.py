@@ -227,7 +227,8 @@ def build_loop(config: RunConfig) -> Loop:
     if config.law == "computed_torque":  # on its own estimate of [q, dq]: the gains act on the observer
         observer = StateObserver(model, h).estimator_map()
         return Loop(Ad, Bd, observer, LinearLaw(law.Kx, np.zeros_like(law.Kx)), model.n, h)
-    eso = ESO(config.eso["omega0"], config.eso["b0"], h, pull=modal_pull(model, config.eso["observer_modes"]))
+    eso = ESO(config.eso["omega0"], config.eso["b0"], h,
+              pull=modal_pull(model, config.eso["observer_modes"], config.eso["pull_gain"]))
     observer, P = eso_map(eso, model.n)
     return Loop(Ad, Bd, observer, law.on(P), model.n, h)
 
