@@ -19,14 +19,41 @@ def cpu_ticks(pid: int) -> int:
     return int(fields[11]) + int(fields[12])
 
 
+def _ticks(pid: int) -> int | None:
+    """cpu_ticks, or None for a process that has ended."""
+    try:
+        return cpu_ticks(pid)
+    except (FileNotFoundError, ProcessLookupError):
+        return None
+
+
+def _children(pid: int) -> list[int]:
+    """The child pids of process ``pid``, over its threads; a thread or child that ends while they are read
+    (a graph shutting down) is left out."""
+    out = []
+    try:
+        tasks = list(Path(f"/proc/{pid}/task").iterdir())
+    except FileNotFoundError:
+        return out
+    for task in tasks:
+        try:
+            out += [int(child) for child in (task / "children").read_text().split()]
+        except (FileNotFoundError, ProcessLookupError):
+            continue
+    return out
+
+
+def _cmdline(pid: int) -> list[bytes]:
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+    except (FileNotFoundError, ProcessLookupError):
+        return []
+
+
 def _boards(pid: int) -> dict[str, int]:
     """The virtual board processes (flexlink.hw.board_process) that process ``pid`` started."""
-    out = {}
-    for task in Path(f"/proc/{pid}/task").iterdir():
-        for child in (task / "children").read_text().split():
-            if b"flexlink.hw.board_process" in Path(f"/proc/{child}/cmdline").read_bytes():
-                out["virtual board"] = int(child)
-    return out
+    boards = [c for c in _children(pid) if b"flexlink.hw.board_process" in b"\0".join(_cmdline(c))]
+    return {"virtual board": boards[-1]} if boards else {}
 
 
 class Run:
@@ -45,14 +72,15 @@ class Run:
         """Process name (as the launcher prefixes its output) -> pid, for the launcher's children, and the
         launcher itself (which runs the recorder with --record)."""
         out = {"launcher": self.popen.pid}
-        for task in Path(f"/proc/{self.popen.pid}/task").iterdir():
-            for pid in (task / "children").read_text().split():
-                argv = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
-                names = [a.decode().split("__node:=")[1] for a in argv if a.startswith(b"__node:=")]
-                comps = [a.decode().rsplit(":", 1)[1] for a in argv if b"/" in a and b":" in a
-                         and not a.startswith(b"/")]
-                out["+".join(comps) if comps else (names[0] if names else pid)] = int(pid)
-                out.update(_boards(int(pid)))
+        for pid in _children(self.popen.pid):
+            argv = _cmdline(pid)
+            if not argv:  # ended while read
+                continue
+            names = [a.decode().split("__node:=")[1] for a in argv if a.startswith(b"__node:=")]
+            comps = [a.decode().rsplit(":", 1)[1] for a in argv if b"/" in a and b":" in a
+                     and not a.startswith(b"/")]
+            out["+".join(comps) if comps else (names[0] if names else str(pid))] = pid
+            out.update(_boards(pid))
         return out
 
     def wait(self, mark_after: str, timeout: float = 900) -> int:
@@ -65,13 +93,14 @@ class Run:
             if not marked and mark_after in line:
                 marked = True
                 now = time.monotonic()
-                self._cpu = {name: (now, cpu_ticks(pid)) for name, pid in self.children().items()}
+                self._cpu = {name: (now, ticks) for name, pid in self.children().items()
+                             if (ticks := _ticks(pid)) is not None}
             if marked and "run summary" in line and not self.cpu_ms_per_s:
                 tick = os.sysconf("SC_CLK_TCK")
                 for name, pid in self.children().items():
-                    if name in self._cpu:
+                    if name in self._cpu and (ticks := _ticks(pid)) is not None:
                         t0, c0 = self._cpu[name]
-                        self.cpu_ms_per_s[name] = (cpu_ticks(pid) - c0) / tick * 1e3 / (time.monotonic() - t0)
+                        self.cpu_ms_per_s[name] = (ticks - c0) / tick * 1e3 / (time.monotonic() - t0)
         return self.popen.wait(timeout=timeout)
 
     def summary(self, node: str) -> dict:
