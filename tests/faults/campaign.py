@@ -850,11 +850,12 @@ def quiet_run(run: tuple[str, ...]) -> Quiet:
             code = g.run.wait(LOOP_CLOSED, timeout=RUN_TIMEOUT)
         finally:
             g.killer.cancel()
-        summary = g.run.summary("plant") if code == 0 else {}
-        steps = max(summary.get("samples", 0), 1)
+        # the sim graphs' plant counts deadlines; a rig graph's bridge does not (its loop is the board's)
+        summary = g.run.summary("plant") if code == 0 and "[plant]: run summary " in g.output else {}
+        steps = summary.get("samples", 0)
         return Quiet(final_rmse(bag) if code == 0 else math.inf, code, sum(g.run.cpu_ms_per_s.values()),
-                     1.0 - summary.get("deadline_misses", steps) / steps, summary.get("command_timeouts", 0),
-                     g.output)
+                     1.0 - summary["deadline_misses"] / steps if steps else math.nan,
+                     summary.get("command_timeouts", 0), g.output)
 
 
 def _stamped_flood(env: dict[str, str], seconds: float, rate: float) -> int:
