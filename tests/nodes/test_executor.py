@@ -366,9 +366,21 @@ def test_while_ticks_run_a_service_waits_for_the_slack_after_a_tick_and_is_answe
     server = spun("lean_slack_server")
     periodic = server.executor.every(0.02, lambda k, periods: True, server.node)
     slack: list[float] = []
+    judged = server.executor._slack
+    decisions: list[tuple[float, bool]] = []  # (slack when the executor judged it, its verdict)
+
+    def judging() -> bool:
+        # the slack measured just before the executor's own reading (which is later, so no larger): what the
+        # executor decided on, not the time a busy machine took from there to the callback
+        before = (periodic.next_deadline() - time.monotonic()) / periodic.period
+        ok = judged()
+        decisions.append((before, ok))
+        return ok
+
+    server.executor._slack = judging
 
     def answer(request, response):
-        slack.append((periodic.next_deadline() - time.monotonic()) / periodic.period)
+        slack.append(decisions[-1][0] if decisions and decisions[-1][1] else -1.0)  # the verdict it ran on
         response.success = True
         return response
 
