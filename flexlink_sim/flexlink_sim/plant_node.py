@@ -93,6 +93,8 @@ NODE_PARAMS: tuple[ParamSpec, ...] = (
               "command timeout (the SRV02's back-EMF constant C2; 0: the hub coasts)", "N m s/rad", low=0.0),
     ParamSpec("min_subscribers", 3, "joint_states subscriptions that must be matched before time starts "
               "(eso, controller, trajectory)", low=0),
+    ParamSpec("min_clock_subscribers", 0, "/clock subscriptions that must be matched before time starts "
+              "(flexlink launch sets it: the nodes on sim time and the observers that record /clock)", low=0),
 )
 PLANT_PARAMS: tuple[ParamSpec, ...] = (
     ARM_PARAMS + tuple(s for s in SIM_PARAMS if s.name != "duration") + NODE_PARAMS + RT_PARAMS
@@ -223,6 +225,11 @@ class PlantNode(Node):
         need, have = self.p["min_subscribers"], self._state_pub.get_subscription_count()
         if have < need:
             missing.append(f"joint_states has {have} of {need} subscribers matched")
+        # /clock is a writer of its own: a reader matched on joint_states may not be on /clock yet, and a
+        # volatile /clock sample written before the match never reaches it (a recorder lost t = 0)
+        need, have = self.p["min_clock_subscribers"], self._clock_pub.get_subscription_count()
+        if have < need:
+            missing.append(f"/clock has {have} of {need} subscribers matched")
         if self._cmd_sub.get_publisher_count() == 0:
             missing.append("torque_command has no publisher matched")
         return "; ".join(missing)

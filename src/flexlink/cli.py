@@ -241,9 +241,11 @@ def cmd_launch(args: argparse.Namespace) -> int:
     ticker = None
     try:
         observers = int(monitor is not None) + int(recorder is not None)
+        clock_observers = int(simulated and recorder is not None and recorder.hears_over_dds("/clock"))
         only = [n for n in (args.only or "").split(",") if n]
         ticker = _launch_progress(status, args.duration, tap if mode == "lockstep" and simulated else None)
-        with Launch(graph, mode, args.duration, observers=observers, layout=args.layout, only=only,
+        with Launch(graph, mode, args.duration, observers=observers, clock_observers=clock_observers,
+                    layout=args.layout, only=only,
                     extra=extra, env=env, out=status.wrap(sys.stdout)) as launch:
             result = launch.wait(timeout=args.timeout)
         ticker.stop()

@@ -95,10 +95,12 @@ def test_time_does_not_start_before_the_graph_is_connected_and_says_what_is_miss
     console = Console(capfd)
     states = ros.recorder(JointState, "joint_states")
     started = time.time()
-    ros.node(PlantNode, min_subscribers=2)  # one subscriber (the recorder) and no command publisher
+    # one joint_states subscriber (the recorder), none on /clock and no command publisher
+    ros.node(PlantNode, min_subscribers=2, min_clock_subscribers=1)
     stamp, line = ros.wait_for(lambda: console.find("waiting for the graph"), what="the report")
     assert stamp - started < 5.0  # the plant says it within 5 s (its log time)
     assert "joint_states has 1 of 2 subscribers matched" in line
+    assert "/clock has 0 of 1 subscribers matched" in line
     assert "torque_command has no publisher matched" in line
     assert len(states) == 0
 

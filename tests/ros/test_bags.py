@@ -83,8 +83,8 @@ def test_launch_record_counts_and_reports_no_loss(ros_env, tmp_path):
 
 def test_a_bag_from_the_tap_decodes_to_the_bag_over_dds_of_the_same_run(ros_env, tmp_path, monkeypatch):
     """The launch's recorder takes the per-sample topics from the shared-memory tap; a second recorder of the
-    same lockstep run subscribes to them over DDS (the plant counts both among its subscribers, so each
-    hears every sample): both bags hold the same messages."""
+    same lockstep run subscribes to them over DDS (the plant counts both among its joint_states subscribers
+    and the second among its /clock ones, so each hears every sample): both bags hold the same messages."""
     from flexlink.bag import SYSTEM_TOPICS, plant_topics
     from flexlink.ros.launcher import Launch, load_graph
     from flexlink.ros.recorder import Recorder, message_class
@@ -99,6 +99,7 @@ def test_a_bag_from_the_tap_decodes_to_the_bag_over_dds_of_the_same_run(ros_env,
     dds = Recorder(tmp_path / "dds", topics, gate=True)
     try:
         with Launch(load_graph("sim_robust_adrc"), "lockstep", 1.0, observers=2, env={TAP_ENV: str(tap)},
+                    clock_observers=int(dds.hears_over_dds("/clock")),
                     out=open(os.devnull, "w")) as launch:  # noqa: SIM115 - closed with the process
             assert launch.wait(timeout=300).returncode == 0
     finally:
@@ -109,8 +110,9 @@ def test_a_bag_from_the_tap_decodes_to_the_bag_over_dds_of_the_same_run(ros_env,
     assert per_sample == {"/joint_states", "/reference", "/eso/estimate", "/torque_command",
                           "/controller/status", "/clock"}
     a, b = messages(tmp_path / "tap", per_sample), messages(tmp_path / "dds", per_sample)
+    counts = {topic: (len(a[topic]), len(b[topic])) for topic in sorted(per_sample)}
     for topic in per_sample:
-        assert len(a[topic]) == len(b[topic]) >= 1001, topic
+        assert len(a[topic]) == len(b[topic]) >= 1001, counts
         cls = message_class(topics[topic.lstrip("/") if topic != "/clock" else topic])
         decoded = [deserialize_message(d, cls) for d in a[topic]]
         assert decoded == [deserialize_message(d, cls) for d in b[topic]], topic

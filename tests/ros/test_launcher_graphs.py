@@ -113,12 +113,17 @@ def test_timing_goes_to_the_plant_and_sim_time_to_the_others():
                                                 "thread_priority": 50, "lock_memory": True}
     watched = graph_parameters(graph, "lockstep", 3.0, observers=1)
     assert watched["plant"]["ros__parameters"]["min_subscribers"] == 4
+    # the plant waits on /clock for the observers that record it (the shipped nodes go by stamps) ...
+    assert graph_parameters(graph, "lockstep", 3.0, observers=2, clock_observers=1)[
+        "plant"]["ros__parameters"]["min_clock_subscribers"] == 1
     # stamp-driven nodes: the shipped graphs say use_sim_time false, which the launcher keeps ...
     assert not any(lock[n]["ros__parameters"]["use_sim_time"] for n in ("eso", "controller", "trajectory"))
     # ... and a node the graph says nothing about follows the plant's /clock in lockstep
     bare = Graph(graph.source, graph.nodes, "plant", {}, graph.modes)
-    assert all(graph_parameters(bare, "lockstep", 1.0)[n]["ros__parameters"]["use_sim_time"]
-               for n in ("eso", "controller", "trajectory"))
+    bare_lock = graph_parameters(bare, "lockstep", 1.0)
+    assert all(bare_lock[n]["ros__parameters"]["use_sim_time"] for n in ("eso", "controller", "trajectory"))
+    # ... and the plant waits for their /clock subscriptions too
+    assert bare_lock["plant"]["ros__parameters"]["min_clock_subscribers"] == 3
     assert lock["controller"]["ros__parameters"]["law"] == "robust_adrc"
     real = graph_parameters(graph, "realtime", None)
     assert "duration" not in real["plant"]["ros__parameters"]

@@ -186,11 +186,13 @@ def load_graph(graph: str) -> Graph:
     return Graph(path, tuple(nodes), plant, params, modes, settings)
 
 
-def graph_parameters(graph: Graph, mode: str, duration: float | None, observers: int = 0) -> dict[str, Any]:
+def graph_parameters(graph: Graph, mode: str, duration: float | None, observers: int = 0,
+                     clock_observers: int = 0) -> dict[str, Any]:
     """The graph's parameters with the run's timing applied: the plant gets ``mode`` (and ``duration``);
     in lockstep every other node follows the plant's /clock (``use_sim_time``). ``observers`` extra
     joint_states subscribers outside the graph (a monitor, a recorder) are added to the plant's
-    ``min_subscribers``, so time starts only when they listen too."""
+    ``min_subscribers``, so time starts only when they listen too; the plant's ``min_clock_subscribers``
+    counts the nodes on sim time and the ``clock_observers`` (those of them that subscribe to /clock)."""
     if mode not in graph.modes:
         raise ParameterError(
             f"mode: graph {graph.source.stem} runs in {', '.join(graph.modes)}, not {mode!r}"
@@ -206,11 +208,13 @@ def graph_parameters(graph: Graph, mode: str, duration: float | None, observers:
         plant["min_subscribers"] = int(plant.get("min_subscribers", 0)) + observers
     if duration is not None:
         plant["duration"] = float(duration)
+    on_sim_time = 0
     for node in graph.nodes:
         if node.name != graph.plant:
-            out.setdefault(node.name, {"ros__parameters": {}})["ros__parameters"].setdefault(
-                "use_sim_time", mode == "lockstep"
-            )
+            params = out.setdefault(node.name, {"ros__parameters": {}})["ros__parameters"]
+            on_sim_time += bool(params.setdefault("use_sim_time", mode == "lockstep"))
+    if on_sim_time + clock_observers:
+        plant["min_clock_subscribers"] = on_sim_time + clock_observers
     return out
 
 
@@ -278,6 +282,7 @@ class Launch:
         duration: float | None = None,
         observers: int = 0,
         extra_ros_args: Sequence[str] = (),
+        clock_observers: int = 0,
         out: TextIO = sys.stdout,
         layout: str = "graph",
         only: Sequence[str] = (),
@@ -285,7 +290,9 @@ class Launch:
         env: Mapping[str, str] | None = None,
     ) -> None:
         """``extra``: processes started (first) and stopped with the graph's, name -> argv, such as the live
-        view; supervised alike (one that dies ends the run, named). ``env``: set for every process."""
+        view; supervised alike (one that dies ends the run, named). ``env``: set for every process.
+        ``observers``, ``clock_observers``: subscribers outside the graph the plant waits for
+        (:func:`graph_parameters`)."""
         if layout not in LAYOUTS:
             raise ParameterError(f"layout: {layout!r} is not one of {', '.join(LAYOUTS)}")
         names = [n.name for n in graph.nodes]
@@ -297,7 +304,7 @@ class Launch:
         self.graph = graph
         self.mode = mode
         self.layout = layout
-        self.parameters = graph_parameters(graph, mode, duration, observers)
+        self.parameters = graph_parameters(graph, mode, duration, observers, clock_observers)
         self.extra_ros_args = list(extra_ros_args)
         self.out = out
         self.extra = dict(extra or {})

@@ -111,9 +111,10 @@ class Recorder(ObserverNode):
     An observer node (see flexlink.ros.observer), so it can record a graph started elsewhere. With
     ``gate`` (a launch whose plant counts this recorder among its ``min_subscribers``) joint_states is
     subscribed last, once each of the control side's topics (GATED) and /clock, if recorded, has a
-    publisher matched, so that time starts only when the recorder hears them. The plant's other writers
-    match with its joint_states, but /clock is a topic of its own: on a slow machine its first sample went
-    out before the recorder's /clock reader had matched (1000 of 1001 recorded).
+    publisher matched, so that time starts only when the recorder hears them. /clock is a writer of its
+    own: on a slow machine its first sample went out before the plant's /clock writer had matched the
+    recorder's reader (1000 of 1001 recorded), so a launch also counts such a recorder among the plant's
+    ``min_clock_subscribers`` (:meth:`hears_over_dds`).
     """
 
     def __init__(
@@ -257,6 +258,11 @@ class Recorder(ObserverNode):
                     return
                 if self._stamped[topic]:
                     self._count_stamp(topic, stamp_ns)
+
+    def hears_over_dds(self, topic: str) -> bool:
+        """``topic`` is subscribed over DDS now (not read from the tap, not held for the gate): a
+        subscription the plant's start gate can count (``min_clock_subscribers`` for /clock)."""
+        return self.node.resolve_topic_name(topic) in self._subscriptions
 
     def tap_lost(self) -> dict[str, int]:
         """Per tapped topic, samples the recorder fell too far behind to read."""
