@@ -296,8 +296,10 @@ def test_the_pull_needs_finite_modal_coordinates_and_a_refusal_changes_nothing()
     eso = ESO(50.0, 40.0, 1e-3, pull=(100.0, 0.0, 1.0, 0.0))
     eso.update(0.0, 0.0, 1, (0.0, 1e-3, 0.0), (0.0, 0.0, 0.0))
     before = eso.state
+    # mode 2 carries no pull here (coefficient 0), and a NaN there is refused all the same
     for q, dq in [((0.0, math.nan, 0.0), (0.0, 0.0, 0.0)), ((0.0, 1e-3), (0.0, 0.0)), (None, None),
-                  ((0.0, 1e-3, 0.0), (0.0, 0.0))]:
+                  ((0.0, 1e-3, 0.0), (0.0, 0.0)), ((0.0, 1e-3, math.nan), (0.0, 0.0, 0.0)),
+                  ((0.0, 1e-3, 0.0), (0.0, 0.0, math.inf))]:
         with pytest.raises(ControlError, match="coordinates q and rates dq"):
             eso.update(1e-4, 0.1, 1, q, dq)
         assert eso.state == before

@@ -93,17 +93,31 @@ def _check_pull(pull: Sequence[float]) -> tuple[float, ...]:
     return values if any(values) else ()
 
 
-def _pull_of(pull: tuple[float, ...], q: Sequence[float] | None, dq: Sequence[float] | None) -> float:
+_Terms = tuple[int, tuple[tuple[bool, int, float], ...]]
+
+
+def _terms(pull: tuple[float, ...]) -> _Terms:
+    """``pull`` as (coordinates per sample, its nonzero coefficients as (of dq, index, coefficient)): the
+    per-sample product visits only the modes the observer computes (one of two by default)."""
+    m = len(pull) // 2
+    return m + 1, tuple((i >= m, 1 + i % m, c) for i, c in enumerate(pull) if c)
+
+
+def _pull_of(terms: _Terms, q: Sequence[float] | None, dq: Sequence[float] | None) -> float:
     """pull . [q_f, dq_f] of a sample's measured coordinates q and rates dq (q_r first in both)."""
+    n, nonzero = terms
+    p = math.nan
     try:
-        m = (*q[1:], *dq[1:])
-        p = sum(c * v for c, v in zip(pull, m, strict=True)) if len(q) == len(dq) else math.nan
-        ok = math.isfinite(p)
+        if len(q) == len(dq) == n:
+            p = 0.0
+            for of_dq, i, c in nonzero:
+                p += c * (dq[i] if of_dq else q[i])
+        ok = math.isfinite(p + sum(q) + sum(dq))  # a NaN anywhere in the sample, used or not, is refused
     except (TypeError, ValueError):
         ok = False
     if not ok:
         raise ControlError(f"ESO.update: the modes' pull needs the sample's finite coordinates q and rates "
-                           f"dq ({len(pull) // 2 + 1} each), got q={q!r}, dq={dq!r}")
+                           f"dq ({n} each), got q={q!r}, dq={dq!r}")
     return p
 
 
@@ -140,13 +154,14 @@ class ESO:
     the modes' pull on the hub over [q_f, dq_f] (:func:`modal_pull`; empty: the paper's ESO).
     """
 
-    __slots__ = ("_omega0", "_b0", "_h", "_one", "_gaps", "_x1", "_x2", "_x3", "_pull", "_p", "_m")
+    __slots__ = ("_omega0", "_b0", "_h", "_one", "_gaps", "_x1", "_x2", "_x3", "_pull", "_terms", "_p", "_m")
 
     def __init__(self, omega0: float, b0: float, h: float, x1: float = 0.0,
                  pull: Sequence[float] = ()) -> None:
         self._h = float(_SPEC["h"].check(h))
         self._set_gains(float(_SPEC["omega0"].check(omega0)), float(_SPEC["b0"].check(b0)))
         self._pull = _check_pull(pull)
+        self._terms = _terms(self._pull)
         self.reset(x1)
 
     def _set_gains(self, omega0: float, b0: float) -> None:
@@ -176,7 +191,7 @@ class ESO:
             raise ControlError(f"ESO.update: y and u_prev must be finite numbers, got y={y!r}, "
                                f"u_prev={u_prev!r}")
         # the paper's ESO only keeps the sample's q, dq (a later pull starts bumplessly from them)
-        p = _pull_of(self._pull, q, dq) if self._pull else 0.0
+        p = _pull_of(self._terms, q, dq) if self._pull else 0.0
         p01, p02, g0, g1, l0, l1, l2 = self._one if periods == 1 else self._gap(periods)
         x2, x3 = self._x2, self._x3
         # the last sample's pull held over the period as an acceleration: Gamma / b0 (None: just started)
@@ -210,13 +225,14 @@ class ESO:
         new_pull = self._pull if pull is None else _check_pull(pull)
         if new_pull != self._pull:  # f_hat = x3 + p continues: the change of p at the last sample to x3
             try:
-                new_p = _pull_of(new_pull, *self._m) if new_pull else None
+                new_p = _pull_of(_terms(new_pull), *self._m) if new_pull else None
             except ControlError:  # no sample with modal coordinates yet: the pull starts at the next one
                 new_p = None
             self._x3 += (self._p or 0.0) - (new_p or 0.0)
             self._p = new_p
         self._set_gains(new_omega0, new_b0)
         self._pull = new_pull
+        self._terms = _terms(new_pull)
 
     def reset(self, x1: float = 0.0, x2: float = 0.0, x3: float = 0.0) -> None:
         """Set the state to (x1 [rad], x2 [rad/s], x3 [rad/s^2]); non-finite values raise ControlError."""
