@@ -9,6 +9,7 @@ import math
 import os
 import re
 import signal
+import time
 
 import rclpy
 import yaml
@@ -16,11 +17,11 @@ from harness import Proc, flexlink, flexlink_path, processes_on_domain
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 
 from flexlink.bag import open_reader
 from flexlink.ros.launcher import resolve_graph
-from flexlink.ros.qos import CONTROL_QOS
 from flexlink_hw.bridge_node import BRIDGE_PARAMS
 from flexlink_msgs.msg import BridgeStatus, Reference
 
@@ -93,10 +94,20 @@ def _kill_mid_move(ros_env, bag, *launch: str) -> Proc:
                 {**ros_env})
     context, probe, executor = _on_domain(ros_env)
     moving: list[float] = []
-    probe.create_subscription(Reference, "reference", lambda m: moving.append(m.velocity), CONTROL_QOS)
+    driving: list[BridgeStatus] = []
+    newest = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)  # the probe reads the present
+    probe.create_subscription(Reference, "reference", lambda m: moving.append(m.velocity), newest)
+    probe.create_subscription(BridgeStatus, "hardware_bridge/status", driving.append, newest)
     try:
         proc.wait_for_line("armed", timeout=120)
-        while not (moving and moving[-1] > 0.05):  # mid-move: the reference is going at > 0.05 rad/s
+        # mid-move (the reference goes at > 0.05 rad/s) with the bridge driving the motor: killed then, the
+        # board's watchdog is what puts 0 V (a starved bridge that had already disarmed or faulted would
+        # have put it itself)
+        end = time.monotonic() + 120
+        while not (moving and moving[-1] > 0.05 and driving and driving[-1].armed
+                   and driving[-1].voltage_applied != 0.0):
+            assert time.monotonic() < end and proc.popen.poll() is None, (
+                f"the bridge never drove the motor mid-move; last status {driving[-1] if driving else None}")
             executor.spin_once(timeout_sec=1.0)
         (controller,) = [
             pid for pid in processes_on_domain(ros_env["ROS_DOMAIN_ID"])
