@@ -7,6 +7,7 @@
 #   make bench   setup + bench deps, then tests/benchmarks/run.py (one JSON line per benchmark)
 #   make faults  setup, then the fault campaign (tests/faults/campaign.py) -> docs/reliability.md
 #   make soak    setup, then the 30-minute realtime soak -> docs/reliability.md's soak section
+#   make observer  setup, then the default set on a 4096-count encoder (batch, 1 minute) -> docs/observer.md
 #   make lock    regenerate requirements/lock.txt after editing requirements/*.txt
 #   make clean   remove .venv and build/
 #
@@ -52,10 +53,10 @@ BENCH_STAMP := $(STAMPS)/bench-$(BENCH_HASH)
 pkg_stamp   = $(STAMPS)/pkg-$(1)-$(call hash_files,$(call tree_files,$(1)) tools/install_ament_python.sh)-$(DEPS_HASH)
 PKG_STAMPS  := $(foreach p,$(NODE_PKGS),$(call pkg_stamp,$(p)))
 
-.PHONY: help setup test lint run bench faults soak lock clean
+.PHONY: help setup test lint run bench faults soak observer lock clean
 
 help:
-	@sed -n '3,10s/^# \{0,1\}//p' $(firstword $(MAKEFILE_LIST))
+	@sed -n '3,11s/^# \{0,1\}//p' $(firstword $(MAKEFILE_LIST))
 
 ## ---- set-up -----------------------------------------------------------------------------------
 setup: $(DEPS_STAMP) $(MSGS_STAMP) $(CORE_STAMP) $(PKG_STAMPS)
@@ -128,6 +129,10 @@ faults: setup
 # the shipped sim graph 30 minutes in real time, recorded: loss, memory, deadlines per 5 minutes
 soak: setup
 	$(PY) tests/benchmarks/run.py soak --write docs/reliability.md
+
+# the default set on the SRV02's 4096-count encoder against exact measurement: issue 19's goals
+observer: setup
+	$(PY) tools/observer_goals.py --write docs/observer.md
 
 ## ---- maintenance ------------------------------------------------------------------------------
 # resolves requirements/*.txt from scratch (needs only the venv's pip, not the old lock)
