@@ -38,6 +38,7 @@ from typing import Any
 
 import numpy as np
 
+from flexlink.control.state_observer import SRV02_COUNTS
 from flexlink.errors import ModelError, ParameterError
 from flexlink.trajectory import TRAJECTORY_PARAMS
 
@@ -260,6 +261,9 @@ def plan(what: Sequence[str]) -> list[Run]:
             runs.append(Run("V", "robust_adrc", preset, figure=True))
             runs.append(Run("V", "ladrc", preset, figure=True))
         runs.append(Run("V", "robust_adrc", "default", (("kf", 0.0),)))  # where the modal damping matters
+        for preset in PRESETS:  # beyond the paper: the SRV02's encoder, where the paper's ESO is loud
+            for law in ("robust_adrc", "ladrc"):
+                runs.append(Run("V", law, preset, (("encoder_counts", SRV02_COUNTS),)))
     if "table6" in what:
         for preset in PRESETS:
             runs.append(Run("VI", "robust_adrc", preset, tuple(UNCERTAIN.items()), figure=True))

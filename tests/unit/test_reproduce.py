@@ -45,6 +45,13 @@ def test_table_v_rows_carry_the_paper_values_as_printed_and_ours_per_set(table5)
     labels = [row[1] for row in rows]
     assert labels.count("paper, robust ADRC") == 3  # one per coordinate
     assert "ours, robust ADRC, default set, kf=0" in labels  # the modal damping as its own row
+    # beyond the paper: both ESO laws of both sets on the SRV02's encoder, the paper's ESO the louder
+    q_r = rows[:next(i for i, row in enumerate(rows) if row[0] == "q_f1")]  # the coordinate names its block
+    chatter = {row[1]: float(row[7]) for row in q_r if "encoder_counts=4096" in row[1]}
+    assert set(chatter) == {f"ours, {rp.LAW_TITLE[law]}, {preset} set, encoder_counts=4096"
+                            for law in ("robust_adrc", "ladrc") for preset in ("paper", "default")}
+    assert chatter["ours, robust ADRC, default set, encoder_counts=4096"] < \
+        chatter["ours, robust ADRC, paper set, encoder_counts=4096"] / 10
     printed = next(row for row in rows if row[0] == "q_r" and row[1] == "paper, robust ADRC")
     assert printed[2:7] == ["0.009", "4e-05", "0", "6.02", "0.0002"]  # Table V, q_r, robust ADRC
 
