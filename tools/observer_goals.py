@@ -14,13 +14,15 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import subprocess
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # the reports' calibration, commit
+from reports import calibration_s, commit  # noqa: E402
 
 from flexlink.control.stability import build_loop, spectral_radius
 from flexlink.metrics import rmse
@@ -101,15 +103,6 @@ def measure(law: str, case: str, counts: int) -> dict[str, float | None]:
     }
 
 
-def calibration() -> float:
-    """Seconds for 1e7 pure-Python additions: scale the run time by it."""
-    start = time.perf_counter()
-    x = 0
-    for i in range(10_000_000):
-        x += i
-    return time.perf_counter() - start
-
-
 def _g(value: float | None) -> str:
     return "-" if value is None else f"{value:.2g}"
 
@@ -160,7 +153,7 @@ def main() -> int:
     ap.add_argument("--write", type=Path, help="write the table as markdown here")
     ap.add_argument("--json", action="store_true", help="one JSON line per run instead of the table")
     args = ap.parse_args()
-    cal = calibration()
+    cal = calibration_s()
     jobs = [(law, case, counts) for law in LAWS for case in CASES for counts in (COUNTS, 0)]
     start = time.perf_counter()
     with ProcessPoolExecutor() as pool:
@@ -172,11 +165,10 @@ def main() -> int:
         for r in rows:
             print(json.dumps(r))
         return 0
-    git = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True)
     verdicts = "\n".join(["| goal (worst case of both laws) | figure | met |", "|---|---|---|"]
                          + [f"| {g} | {v} | {'yes' if ok else 'no'} |" for g, v, ok in goals(rows)])
     text = (f"{HEADER}\n{verdicts}\n\n{table(rows)}\n\n{len(jobs)} batch runs in {elapsed:.0f} s; "
-            f"calibration (1e7 pure-Python additions) {cal:.2f} s; commit {git.stdout.strip() or 'unknown'}; "
+            f"calibration (1e7 pure-Python additions) {cal:.2f} s; commit {commit()}; "
             f"`make observer`.\n")
     print(text)
     if args.write:
