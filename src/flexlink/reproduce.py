@@ -38,7 +38,6 @@ from typing import Any
 
 import numpy as np
 
-from flexlink.control.state_observer import SRV02_COUNTS
 from flexlink.errors import ModelError, ParameterError
 from flexlink.trajectory import TRAJECTORY_PARAMS
 
@@ -261,6 +260,9 @@ def plan(what: Sequence[str]) -> list[Run]:
             runs.append(Run("V", "robust_adrc", preset, figure=True))
             runs.append(Run("V", "ladrc", preset, figure=True))
         runs.append(Run("V", "robust_adrc", "default", (("kf", 0.0),)))  # where the modal damping matters
+        # here: the observer's module loads the arm model (numba), which `flexlink --help` does not need
+        from flexlink.control.state_observer import SRV02_COUNTS
+
         for preset in PRESETS:  # beyond the paper: the SRV02's encoder, where the paper's ESO is loud
             for law in ("robust_adrc", "ladrc"):
                 runs.append(Run("V", law, preset, (("encoder_counts", SRV02_COUNTS),)))

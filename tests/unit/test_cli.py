@@ -104,3 +104,13 @@ def test_installed_entry_point_runs():
                           env={**os.environ, "PYTHONWARNINGS": "ignore"})
     assert done.returncode == 0, done.stderr
     assert json.loads(done.stdout)["b"] == pytest.approx(ArmModel(TABLE_I).b)
+
+
+def test_the_cli_loads_no_arm_model_until_a_command_needs_it():
+    # the arm model compiles with numba (0.9 s here): `flexlink --help`, `bag info` and the ROS commands
+    # must not pay for it at start-up
+    probe = ("import sys, flexlink.cli; "
+             "print(sorted(m for m in ('numba', 'flexlink.model.arm') if m in sys.modules))")
+    done = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == "[]"
