@@ -74,7 +74,7 @@ from flexlink.ros.convert import (
     seconds_to_ns,
     to_ns,
 )
-from flexlink.ros.executor import newest_only
+from flexlink.ros.executor import newest_only, one_source
 from flexlink.ros.node_main import run_node
 from flexlink.ros.params import declare_specs
 from flexlink.ros.qos import CONTROL_QOS, INPUT_QOS
@@ -172,9 +172,12 @@ class ControllerNode(Node):
         # newest sample of each input: a controller that fell behind answers the present, at the newest stamp
         # all three carry (flexlink.ros.qos); with the state alone newest, the estimate and reference queues
         # stayed ten samples behind on a loaded machine and no stamp ever matched
-        newest_only(self.create_subscription(EsoEstimate, "eso/estimate", self._on_estimate, INPUT_QOS))
-        newest_only(self.create_subscription(Reference, "reference", self._on_reference, INPUT_QOS))
-        newest_only(self.create_subscription(JointState, "joint_states", self._on_state, INPUT_QOS))
+        # and, in a container whose nodes publish them, none from another process (a second source)
+        for kind, topic, callback in ((EsoEstimate, "eso/estimate", self._on_estimate),
+                                      (Reference, "reference", self._on_reference),
+                                      (JointState, "joint_states", self._on_state)):
+            one_source(newest_only(self.create_subscription(kind, topic, callback, INPUT_QOS)),
+                       self._refusals.refuse)
         gains = ", ".join(f"{public_name(k)} = {v:g}" for k, v in self.law.params.items()
                           if isinstance(v, float | int))
         self.get_logger().info(f"{self.law.name} law ({gains}); a torque_command per sample from "

@@ -13,7 +13,9 @@ move the observer's time base ahead of every later sample) or a real gap (a star
 0.144 s on CI): then both are used, the gap bridged by the gap's own discretisation, the state kept, or,
 beyond ``RESTART_GAP`` (a restarted plant), the observer restarts at the measured angle.
 
-Sources: a sample whose hub angle is further from the observer's prediction (x1_hat + x2_hat dt) than
+Sources: in a container whose plant or bridge publishes joint_states (the shipped graphs), a sample from
+another process is refused unread (flexlink.ros.executor.one_source). Where the plant is a process of its own,
+a sample whose hub angle is further from the observer's prediction (x1_hat + x2_hat dt) than
 ``GATE_MIN`` plus what the hub can turn in the time since the sample after the last one
 (``HUB_SPEED_MAX`` (dt - h)) is not of this arm (a second plant, a bag played on the graph's domain: same
 time line, and rclpy gives no publisher identity): it is refused before its stamp is judged, so it changes
@@ -23,7 +25,7 @@ q_r RMSE over the final 5 s of 12, against 0.17 quiet). ``GATE_LOCKOUT`` samples
 observer itself is off: it cannot be the arm that is wrong for so long) restart the observer at the first
 sample that confirms the one before it. An observer with no state (before its first sample, or
 restarting) has nothing to tell two arms apart by: while there is more than one publisher it takes no
-sample. A second publisher is said once, when it is seen.
+sample, unless its samples come from its own process only. A second publisher is said once, when it is seen.
 
 Bad input: a JointState with wrong names or lengths, non-finite values or a stamp older than the last
 one is rejected (counted, throttled warning; the estimate is unchanged and nothing is published). A
@@ -49,6 +51,7 @@ from flexlink.control import ESO, ESO_PARAMS
 from flexlink.control.eso import modal_pull
 from flexlink.model.arm import ArmModel, model_of, model_params
 from flexlink.ros.convert import JointSample, MessageError, eso_estimate, joint_sample, seconds_to_ns
+from flexlink.ros.executor import one_source, sole_source
 from flexlink.ros.node_main import run_node
 from flexlink.ros.params import declare_specs
 from flexlink.ros.qos import CONTROL_QOS, INPUT_QOS
@@ -103,7 +106,8 @@ class EsoNode(Node):
         self._last_q = 0.0  # the hub angle of the last sample used
         self._candidate: JointSample | None = None
         self._pub = self.create_publisher(EsoEstimate, "eso/estimate", CONTROL_QOS)
-        self._state_sub = self.create_subscription(JointState, "joint_states", self._on_state, INPUT_QOS)
+        self._state_sub = one_source(
+            self.create_subscription(JointState, "joint_states", self._on_state, INPUT_QOS), self._reject)
         self.sources = 0  # joint_states publishers matched, counted at each sample
         modes = self.p["observer_modes"]
         pull = f"the pull of {modes} mode(s) from the model, x {self.p['pull_gain']:g}" if modes else \
@@ -157,7 +161,7 @@ class EsoNode(Node):
         except MessageError as err:
             self._reject(str(err))
             return
-        if self.eso is None and self.sources > 1:
+        if self.eso is None and self.sources > 1 and not sole_source(self._state_sub):
             self._reject(f"joint_states has {self.sources} publishers and the observer no state to tell "
                          "their arms apart: no estimate until one is left")
             return

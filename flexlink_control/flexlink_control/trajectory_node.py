@@ -26,6 +26,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from flexlink.ros.convert import ns_to_seconds, reference, seconds_to_ns, to_ns
+from flexlink.ros.executor import one_source
 from flexlink.ros.node_main import run_node
 from flexlink.ros.params import declare_specs
 from flexlink.ros.qos import CONTROL_QOS, INPUT_QOS
@@ -51,7 +52,8 @@ class TrajectoryNode(Node):
         self._line: TimeLine[int] = TimeLine(seconds_to_ns(self.p["max_gap"]))
         self._refusals = Refusals(self.get_logger().warning, "joint_states")
         self._pub = self.create_publisher(Reference, "reference", CONTROL_QOS)
-        self.create_subscription(JointState, "joint_states", self._on_state, INPUT_QOS)
+        one_source(self.create_subscription(JointState, "joint_states", self._on_state, INPUT_QOS),
+                   self._refusals.refuse)
         shown = ", ".join(f"{k} = {self.p[k]:g}" for k in PROFILE_KEYS[self.p["profile"]])
         self.get_logger().info(f"{self.p['profile']} reference ({shown}); its time 0 is the joint_states "
                                "the loop starts from")

@@ -68,7 +68,7 @@ from flexlink.ros.convert import (
     summary_values,
     to_ns,
 )
-from flexlink.ros.executor import LeanExecutor, Periodic, newest_only, superseded
+from flexlink.ros.executor import LeanExecutor, Periodic, newest_only, one_source, superseded
 from flexlink.ros.node_main import run_node
 from flexlink.ros.params import declare_specs
 from flexlink.ros.qos import CLOCK_QOS, CONTROL_QOS, INPUT_QOS, SUMMARY_QOS
@@ -172,8 +172,8 @@ class PlantNode(Node):
         self._state_pub = self.create_publisher(JointState, "joint_states", CONTROL_QOS)
         self._clock_pub = self.create_publisher(ClockMsg, "/clock", CLOCK_QOS)
         self._summary_pub = self.create_publisher(DiagnosticArray, "diagnostics", SUMMARY_QOS)
-        self._cmd_sub = newest_only(
-            self.create_subscription(Float64, "torque_command", self._on_command, INPUT_QOS))
+        self._cmd_sub = one_source(newest_only(
+            self.create_subscription(Float64, "torque_command", self._on_command, INPUT_QOS)), self._refuse)
         self.create_subscription(ControllerStatus, "controller/status", self._on_status, INPUT_QOS)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._watchdog = self.create_timer(0.1, self._watch, clock=steady)
@@ -279,14 +279,18 @@ class PlantNode(Node):
     def _admit(self, tau: float) -> float:
         """The torque the plant applies for the command ``tau``."""
         if not (math.isfinite(tau) and abs(tau) <= self.p["max_abs_torque"]):
-            self.stats["rejected_torques"] += 1
-            # counted, said at most once a second: a throttled rclpy log call costs ~0.4 ms even when it
-            # prints nothing, and a 1 kHz flood of bad commands cost the loop 0.019 of its deadlines
-            self._torque_refusals.refuse(f"{tau!r} is non-finite or above max_abs_torque = "
-                                         f"{self.p['max_abs_torque']:g} N m: applying zero torque")
+            self._refuse(f"{tau!r} is non-finite or above max_abs_torque = {self.p['max_abs_torque']:g} N m: "
+                         "applying zero torque")
             return 0.0
         lim = self.p["torque_limit"]
         return min(max(tau, -lim), lim)
+
+    def _refuse(self, reason: str) -> None:
+        """A torque command refused: counted, said at most once a second (a throttled rclpy log call costs
+        ~0.4 ms even when it prints nothing, and a 1 kHz flood of bad commands cost the loop 0.019 of its
+        deadlines)."""
+        self.stats["rejected_torques"] += 1
+        self._torque_refusals.refuse(reason)
 
     def _advance(self, tau: float) -> bool:
         """Integrate one period with ``tau`` held; False (and the run ended with exit 1) if the state

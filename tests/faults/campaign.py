@@ -180,6 +180,20 @@ def recorded(graph: str, *args: str) -> Iterator[tuple[dict[str, str], Graph, Pa
             yield env, g, bag
         finally:
             kill_domain(env["ROS_DOMAIN_ID"])
+            if KEEP_BAGS is not None:
+                _keep(bag, g)
+
+
+KEEP_BAGS: Path | None = None  # --keep-bags: where each recorded run's bag and output are kept
+
+
+def _keep(bag: Path, g: Graph) -> None:
+    """Copy a run's bag and the launch's output to KEEP_BAGS/NNN (numbered in the campaign's order)."""
+    kept = KEEP_BAGS / f"{len(list(KEEP_BAGS.iterdir())):03d}"  # type: ignore[union-attr]
+    kept.mkdir(parents=True)
+    if bag.exists():
+        shutil.copytree(bag, kept / "bag")
+    (kept / "output.txt").write_text(" ".join(g.argv) + "\n" + g.output)
 
 
 class Graph:
@@ -190,7 +204,7 @@ class Graph:
 
     def __init__(self, env: dict[str, str], *args: str) -> None:
         Graph.last = self
-        self.env = env
+        self.env, self.argv = env, args
         self.run = Run(*args, env=env)
         self.killer = threading.Timer(RUN_TIMEOUT, lambda: kill_domain(env["ROS_DOMAIN_ID"]))
         self.killer.daemon = True
@@ -1056,8 +1070,9 @@ for (_where, _run, _started), (_topic, _who) in itertools.product(
     @case(
         "messages",
         f"{_where}: {_who} publishing {_topic} on the loop's time line for 2 s at 1 kHz",
-        f"the loop recovers once it stops: q_r RMSE over the final 5 s <= {TRACKING_GOAL * 1e3:g} mrad and "
-        f"within 2x of a quiet run; every command finite; exit 0",
+        f"refused as from another process (the graph's container holds the topic's source), counted; the "
+        f"loop keeps tracking: q_r RMSE over the final 5 s <= {TRACKING_GOAL * 1e3:g} mrad and within 2x of "
+        f"a quiet run; every command finite; exit 0",
     )
     def _second(topic: str = _topic, run: tuple[str, ...] = _run, started: str = _started) -> Outcome:
         quiet = quiet_rmse(run)
@@ -1069,10 +1084,13 @@ for (_where, _run, _started), (_topic, _who) in itertools.product(
             rmse = final_rmse(bag) if code == 0 else math.nan
             commands = torques(bag)
             finite = finite_bounded(commands, 10.0)
-            ok = code == 0 and finite and rmse <= TRACKING_GOAL and rmse <= 2.0 * quiet
+            outside = [line.split("]: ", 1)[-1].strip() for line in g.output.splitlines()
+                       if "from a publisher outside this process" in line][:1]
+            ok = code == 0 and finite and rmse <= TRACKING_GOAL and rmse <= 2.0 * quiet and bool(outside)
             return Outcome(
                 f"{sent} sent; exit {code}; q_r RMSE over the final 5 s {rmse * 1e3:.3f} mrad (quiet run "
-                f"{quiet * 1e3:.3f}); {len(commands)} commands, all finite and within 10 N m: {finite}",
+                f"{quiet * 1e3:.3f}); {len(commands)} commands, all finite and within 10 N m: {finite}; "
+                f"{outside[0][:120] if outside else 'not refused as from another process'}",
                 ok,
                 {"sent": sent, "rmse_mrad": rmse * 1e3, "quiet_rmse_mrad": quiet * 1e3},
             )
@@ -1479,7 +1497,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--only", default="", help="only cases whose group or fault contains this text")
     parser.add_argument("--write", type=Path, help="write the results table to this markdown file")
     parser.add_argument("--json", action="store_true", help="one JSON object per case")
+    parser.add_argument("--keep-bags", type=Path, metavar="DIR",
+                        help="keep every recorded run's bag and launch output in DIR/NNN (for a failure's "
+                             "post-mortem: narrow the run with --only)")
     args = parser.parse_args(argv)
+    global KEEP_BAGS
+    if args.keep_bags is not None:
+        args.keep_bags.mkdir(parents=True, exist_ok=True)
+        KEEP_BAGS = args.keep_bags
     cases = [
         c for c in CASES if (c.quick or not args.quick) and (args.only in c.group or args.only in c.fault)
     ]

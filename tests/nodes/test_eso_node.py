@@ -282,3 +282,30 @@ def test_observer_modes_beyond_the_models_modes_is_refused_with_the_reason(ros):
     result = ros.set_param("eso", "observer_modes", 3)
     assert not result.successful and "has 2 modes" in result.reason
     assert ros.get_param("eso", "observer_modes") == DEFAULTS["observer_modes"]
+
+
+def test_in_a_container_with_its_plant_the_observer_takes_no_sample_from_another_process(ros):
+    # the shipped graphs' layout: the plant (here a node that publishes joint_states) and the eso on one
+    # executor. A second plant elsewhere sends samples that fit our arm exactly (the gate would take them):
+    # they are refused by the process they come from, and the observer starts even with two publishers
+    from rclpy.node import Node
+
+    plant = Node("plant", context=ros.context)
+    ours = plant.create_publisher(JointState, "joint_states", 10)
+    node = ros.make(EsoNode)
+    estimates = ros.recorder(EsoEstimate, "eso/estimate")
+    ros.container([plant, node])
+    second = ros.publisher(JointState, "joint_states")
+    ros.wait_for(lambda: node._state_sub.get_publisher_count() == 2 and estimates.sub.get_publisher_count()
+                 and second.get_subscription_count() >= 1, what="the eso matched both publishers")
+    core = CoreEso(x1=0.0)
+    for k in range(6):
+        refused = node.rejected
+        second.publish(stamped(k * 1_000_000 + 400_000 if k else 400_000, 1e-3 * k, 0.5))
+        ros.wait_for(lambda r=refused: node.rejected == r + 1, what="the second plant's sample refused")
+        ours.publish(state(k, 1e-3 * k, 0.1))
+        ros.wait_for(lambda k=k: len(estimates) == k + 1, what=f"estimate {k + 1}")
+        est = estimates.snapshot()[k]
+        assert to_ns(est.header.stamp) == k * 1_000_000
+        assert (est.x1_hat, est.x2_hat, est.f_hat) == core.update(1e-3 * k, 0.1)
+    assert node.rejected == 6

@@ -24,7 +24,14 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64
 
 from flexlink.ros.convert import float64
-from flexlink.ros.executor import CallbackError, LeanExecutor, newest_only, superseded
+from flexlink.ros.executor import (
+    CallbackError,
+    LeanExecutor,
+    newest_only,
+    one_source,
+    sole_source,
+    superseded,
+)
 from flexlink.ros.intra import SharedMessageModified
 from flexlink.ros.qos import CONTROL_QOS, reliable
 
@@ -145,6 +152,35 @@ def test_a_foreign_publishers_messages_still_reach_a_local_subscription(world):
     world.local.spin_once(0.05)
     data = [m.data for m in got]
     assert sorted(data) == sorted([float(k) for k in range(20)] + [1000.0 + k for k in range(20)])
+
+
+def test_a_one_source_input_fed_in_its_process_refuses_every_message_from_outside(world):
+    # a loop input (one_source) with its publisher in the process: a second publisher elsewhere on the
+    # domain (a second plant) is refused, each message through the mark's callback, and the local ones
+    # arrive once each, in order; once the local publisher is gone, the outside one is its source
+    a = world.node("a")
+    pub = a.create_publisher(Float64, "x", CONTROL_QOS)
+    got: list = []
+    refused: list[str] = []
+    sub = one_source(a.create_subscription(Float64, "x", got.append, CONTROL_QOS), refused.append)
+    world.far.create_subscription(Float64, "x", lambda m: None, CONTROL_QOS)  # so the local one writes DDS
+    foreign = world.far.create_publisher(Float64, "x", CONTROL_QOS)
+    world.local.add_node(a)
+    world.spin_until(lambda: pub.get_subscription_count() == 2 and foreign.get_subscription_count() == 2,
+                     "both publishers matched")
+    assert sole_source(sub)
+    for k in range(20):
+        pub.publish(float64(k))
+        foreign.publish(float64(1000 + k))
+    world.spin_until(lambda: len(refused) == 20, "the outside messages refused")
+    world.local.spin_once(0.05)
+    assert [m.data for m in got] == [float(k) for k in range(20)] and len(refused) == 20
+    assert "from a publisher outside this process" in refused[0] and "/x" in refused[0]
+    a.destroy_publisher(pub)
+    world.spin_until(lambda: not sole_source(sub), "the executor has seen the local publisher go")
+    foreign.publish(float64(2000))
+    world.spin_until(lambda: len(got) == 21, "the outside message, now the only source's")
+    assert got[-1].data == 2000.0 and len(refused) == 20
 
 
 def test_newest_only_gets_the_newest_and_keep_last_its_depth(world):

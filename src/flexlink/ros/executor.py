@@ -52,6 +52,7 @@ from __future__ import annotations
 import inspect
 import threading
 import time
+from collections.abc import Callable
 from contextlib import ExitStack
 from dataclasses import dataclass, field
 from typing import Any
@@ -95,6 +96,20 @@ def newest_only(subscription: Subscription) -> Subscription:
     subscription._flexlink_newest = True  # type: ignore[attr-defined]
     subscription._flexlink_superseded = 0  # type: ignore[attr-defined]
     return subscription
+
+
+def one_source(subscription: Subscription, refuse: Callable[[str], None]) -> Subscription:
+    """Mark ``subscription``, a loop input, so that while a publisher of its :class:`LeanExecutor` feeds it
+    it takes no message from outside the process: each is passed to ``refuse(reason)`` instead of the
+    callback (flexlink.ros.intra, One source). Mark it as it is created, as :func:`newest_only`."""
+    subscription._flexlink_one_source = refuse  # type: ignore[attr-defined]
+    return subscription
+
+
+def sole_source(subscription: Subscription) -> bool:
+    """Whether a :func:`one_source` subscription's messages all come from a publisher of its own process (as
+    of the executor's last look at its nodes)."""
+    return getattr(subscription, "_flexlink_sole", False)
 
 
 def superseded(subscription: Subscription) -> int:
@@ -606,7 +621,11 @@ class LeanExecutor(Executor):
     def _take(self, sub: Subscription, local: LocalSubscription | None) -> tuple | None:
         """The next message from DDS, past the copies of local publishers' messages (delivered already)."""
         while (taken := sub.handle.take_message(sub.msg_type, sub.raw)) is not None:
-            if local is None or not local.echoes or not self.intra.is_echo(local, taken[1]):  # type: ignore[union-attr]
+            if local is None:
+                return taken
+            if local.echoes and self.intra.is_echo(local, taken[1]):  # type: ignore[union-attr]
+                continue
+            if not IntraProcess.outside(local):
                 return taken
         return None
 

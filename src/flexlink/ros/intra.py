@@ -17,6 +17,12 @@ copy of a message it already handed over is dropped when taken (:meth:`IntraProc
 known by its publication sequence number (the writer's count of writes, from 1) and a source timestamp
 inside the publish call (tests/nodes/test_intra.py pins both).
 
+One source: a subscription marked :func:`one_source` (a loop input) takes nothing from outside the process
+while a local publisher feeds it (:attr:`LocalSubscription.fed`): what DDS brings it then is either a local
+message's copy (an echo) or a second source's (a second plant or trajectory on the domain, a bag played on
+it), which the mark's callback refuses. Content and stamp cannot tell a second plant from the graph's own
+(rclpy 7.1's message info has no publisher identity); the process it comes from can.
+
 What the local path cannot honour stays on DDS, where its QoS means what it says: a publisher or
 subscription with a deadline, lifespan or liveliness lease, or a subscription that takes raw bytes or
 message info. Pairs whose QoS DDS would not match (a best-effort publisher for a reliable subscription, a
@@ -79,6 +85,8 @@ class LocalSubscription:
     node: Node
     newest: bool
     queue: deque
+    refuse: Callable[[str], None] | None = None  # one_source's callback: None takes outside messages
+    fed: bool = False  # a local publisher delivers to it
     # [publisher, sequence number, publish start, end [ns]] of local messages also written to DDS; the
     # lock because a publisher's thread (the bridge's loop) appends while the executor's thread rebuilds
     echoes: deque = field(default_factory=lambda: deque(maxlen=64))
@@ -117,7 +125,8 @@ class IntraProcess:
                     continue
                 known = self._subs.get(sub)
                 subs[sub] = known or LocalSubscription(
-                    sub, node, getattr(sub, "_flexlink_newest", False), deque(maxlen=_depth(sub.qos_profile)))
+                    sub, node, getattr(sub, "_flexlink_newest", False), deque(maxlen=_depth(sub.qos_profile)),
+                    getattr(sub, "_flexlink_one_source", None))
         by_topic: dict[str, list[LocalSubscription]] = {}
         for ls in subs.values():
             by_topic.setdefault(ls.sub.topic_name, []).append(ls)
@@ -134,6 +143,11 @@ class IntraProcess:
         for pub, lp in self._pubs.items():
             if pub not in pubs:
                 lp.subs = ()  # destroyed or gone with its node: it publishes to DDS only
+        fed = {ls for lp in pubs.values() for ls in lp.subs}
+        for ls in subs.values():
+            ls.fed = ls in fed
+            if ls.refuse is not None:
+                ls.sub._flexlink_sole = ls.fed  # type: ignore[attr-defined]  # read by sole_source
         self._pubs, self._subs = pubs, subs
 
     def local(self, sub: Subscription) -> LocalSubscription | None:
@@ -189,6 +203,15 @@ class IntraProcess:
                     echoes.extend(kept)
                     return True
         return False
+
+    @staticmethod
+    def outside(ls: LocalSubscription) -> bool:
+        """A message ``ls`` took from DDS (not an echo) is refused: a second source (module docstring)."""
+        if ls.refuse is None or not ls.fed:
+            return False
+        ls.refuse(f"from a publisher outside this process: {ls.sub.topic_name} has its source in this "
+                  "process (a second publisher on the domain, or a bag played on it?)")
+        return True
 
     def dispatch(self, call: Callable[..., Any], limit: int) -> None:
         """Run at most ``limit`` queued deliveries in publish order through ``call(node, entity, callback,
