@@ -15,15 +15,21 @@ newest of each only, a controller one process away from the ESO answered 1 sampl
 more than a period, and the arm was lost: the fault campaign, one process per node, a busy core).
 
 Stale input: each joint_states sample that cannot be answered yet is checked. If a needed input is then
-older than ``stale_timeout`` relative to that state's stamp, the controller publishes
-zero torque stamped like the state, with ``stale = true`` in controller/status (throttled warning); it
-computes again as soon as matching fresh inputs arrive (after an outage of the estimate, the first state
-usually arrives before its estimate and is still answered with zero). Triggering on the state keeps the
-check going exactly while a plant or bridge is there to command, needs no timer, and never gives more
-than one command per stamp, so a lockstep plant is answered exactly once per state; in lockstep, where
-time stops with the inputs, lost input is a stall that the plant reports. Before the first sample of
-each needed input nothing is published. Ages are stamp differences, so the node reads no clock: it needs
-no use_sim_time in lockstep, and a node clock in another time domain cannot make every input look stale.
+older than ``stale_timeout`` relative to that state's stamp, the controller publishes zero torque stamped
+like the state, with ``stale = true`` in controller/status (throttled warning); it computes again as soon as
+matching fresh inputs arrive. If the reference alone is stale (the trajectory stopped or died; the estimate
+and the state are fresh), the law goes on, toward a hold point instead: a smooth stop in ``rejoin_time`` T
+from the hub angle q and rate dq it acts on, to rest at q + dq T / 2, held there (commands flagged
+``stale``) until references resume, then rejoined in T. (Zero torque let the hub coast: a trajectory
+SIGSTOPped 5 s in mid-move, one process per node, left the hub to drift from 0.25 to 2.46 rad, and the
+controller then met a 1.7 rad error at the 10 N m limit: 0.23 m of tip deflection; in one campaign run the
+plant left the model's range.) After an outage of the estimate, the first state usually arrives before its
+estimate and is still answered with zero. Triggering on the state keeps the check going exactly while a
+plant or bridge is there to command, needs no timer, and never gives more than one command per stamp, so a
+lockstep plant is answered exactly once per state; in lockstep, where time stops with the inputs, lost input
+is a stall that the plant reports. Before the first sample of each needed input nothing is published. Ages
+are stamp differences, so the node reads no clock: it needs no use_sim_time in lockstep, and a node clock in
+another time domain cannot make every input look stale.
 
 Rejoin: at the first command after more than ``stale_timeout`` without one (stale inputs, a stopped
 node), and at a first command of the run more than REJOIN_NOTICE off the reference, the law tracks a
@@ -79,6 +85,7 @@ from flexlink.ros.node_main import run_node
 from flexlink.ros.params import declare_specs
 from flexlink.ros.qos import CONTROL_QOS, INPUT_QOS
 from flexlink.timeline import MAX_GAP, Refusals, TimeLine
+from flexlink.trajectory import RefSample
 from flexlink_msgs.msg import ControllerStatus, EsoEstimate, Reference
 
 ROS_NAME = PUBLIC_NAMES  # DESIGN.md names the parameter lambda, a Python keyword in the core
@@ -105,13 +112,15 @@ CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("h", 1e-3, "sample period of joint_states (computed torque's state observer)", "s",
               low=0.0, low_open=True),
     ParamSpec("stale_timeout", 0.05, "a needed input older than this makes the controller command zero "
-              "torque (keep it several control periods long)", "s", low=0.0, low_open=True),
+              "torque, or, the reference alone, stop and hold the hub (keep it several control periods "
+              "long)", "s", low=0.0, low_open=True),
     MAX_GAP,
     *model_params("controller's"),
 )
 READ_ONLY = ("model.modes", "h")
 OBSERVER_RESTART = 100  # periods: a longer gap restarts computed torque's state observer
 CLOCK_DOMAIN_NS = 86_400 * 10**9  # inputs a day apart: different clocks, not a late node
+HELD_INPUTS = ("estimate", "joint_states")  # what a hold needs of the inputs (not the stale reference)
 REJOIN_NOTICE = 1e-3  # rad: a first command further off the reference rejoins it (a late start)
 RECENT = 64  # samples of each input kept for matching stamps: beyond stale_timeout's 50 at 1 kHz
 
@@ -165,6 +174,7 @@ class ControllerNode(Node):
         self._done_ns = -1  # newest stamp a command was published for
         self._computed_ns = -1  # newest stamp a command was computed (not stale) for
         self._rejoin = Rejoin(self.p["rejoin_time"])
+        self._held: RefSample | None = None  # the hold point while the reference is stale
         self._line: TimeLine[tuple] = TimeLine(seconds_to_ns(self.p["max_gap"]))  # the states' stamps
         self._refusals = Refusals(self.get_logger().warning, "input")
         self._cmd_pub = self.create_publisher(Float64, "torque_command", CONTROL_QOS)
@@ -280,6 +290,9 @@ class ControllerNode(Node):
         ns = self._newest_common()
         if ns is not None:
             self._compute(ns)
+        elif self._held is not None and self._reference_stale() \
+                and (held_ns := self._newest_common(HELD_INPUTS)) is not None:
+            self._compute(held_ns, hold=True)  # holding: each stamp the other inputs have is answered
         elif check_stale:
             stamps = {entry[0] for _, entry in needed}
             ns = self._inputs["joint_states"][0]
@@ -288,9 +301,15 @@ class ControllerNode(Node):
             else:
                 self._check_stale(ns)
 
-    def _newest_common(self) -> int | None:
-        """The newest stamp after the last command's at which every needed input has a sample, if any."""
-        first, *rest = (self._recent[n] for n in self._names)
+    def _reference_stale(self) -> bool:
+        """The newest reference is older than stale_timeout at the newest state's stamp."""
+        ref, js = self._inputs["reference"], self._inputs["joint_states"]
+        return ref is None or js is None or js[0] - ref[0] > seconds_to_ns(self.p["stale_timeout"])
+
+    def _newest_common(self, names: tuple[str, ...] | None = None) -> int | None:
+        """The newest stamp after the last command's at which every needed input (of ``names``, if given)
+        has a sample, if any."""
+        first, *rest = (self._recent[n] for n in self._names if names is None or n in names)
         for ns in reversed(first):
             if ns <= self._done_ns:
                 return None
@@ -298,7 +317,9 @@ class ControllerNode(Node):
                 return ns
         return None
 
-    def _compute(self, ns: int) -> None:
+    def _compute(self, ns: int, hold: bool = False) -> None:
+        """The command of stamp ``ns``: the law on that stamp's inputs, toward the reference, or with
+        ``hold`` (the reference stale) toward the hold point."""
         # the inputs of stamp ns; one the law does not need is its newest (modal damping off: joint_states)
         est, ref, js = (self._recent[n].get(ns, self._inputs[n]) for n in ("estimate", "reference",
                                                                             "joint_states"))
@@ -307,14 +328,40 @@ class ControllerNode(Node):
         try:
             if self.law.name == "computed_torque":
                 q, dq = self._observe(js[1])
-            if self._computed_ns < ns - seconds_to_ns(self.p["stale_timeout"]):  # the first command, too
-                self._resume(ns, *((q[0], dq[0]) if self.law.name == "computed_torque" else e[:2]), ref[1])
-            out = self.law.compute(self._rejoin(ns, ref[1]), e, q, dq)
+            hub = (q[0], dq[0]) if self.law.name == "computed_torque" else e[:2]  # what the law acts on
+            if hold:
+                target = self._hold(ns, *hub)
+            else:
+                target = ref[1]
+                if self._held is not None:  # references resumed after a hold: back to them, smoothly
+                    self._held = None
+                    self._rejoin.start(ns, *hub, target)
+                    self.get_logger().warning(
+                        f"reference resumed: rejoining it from {hub[0] - target.position:+.4f} rad off in "
+                        f"{self._rejoin.duration:g} s (rejoin_time)")
+                elif self._computed_ns < ns - seconds_to_ns(self.p["stale_timeout"]):  # the first, too
+                    self._resume(ns, *hub, target)
+            out = self.law.compute(self._rejoin(ns, target), e, q, dq)
         except ControlError as err:
             self.get_logger().error(f"no command for t={ns * 1e-9:.6f} s: {err}", throttle_duration_sec=1.0)
             return
         self._computed_ns = ns
-        self._publish(ns, out, stale=False)
+        self._publish(ns, out, stale=hold)
+
+    def _hold(self, ns: int, q: float, dq: float) -> RefSample:
+        """The hold point; at the first stamp of a hold, a smooth stop from the hub angle ``q`` and rate
+        ``dq`` to it (module docstring, Stale input)."""
+        if self._held is None:
+            # the stop covers dq T / 2 in rejoin_time T: the rejoin path from (q, dq) to q + dq T / 2 at
+            # rest is monotone, its rate dq (1 - s)^2 (1 + 2 s), s = t / T (flexlink.control.rejoin)
+            self._held = RefSample(q + dq * self._rejoin.duration / 2.0, 0.0, 0.0)
+            self._rejoin.start(ns, q, dq, self._held)
+            self.stale_count += 1
+            self.get_logger().warning(
+                f"reference stale (its newest is {(ns - self._inputs['reference'][0]) * 1e-9:.3f} s old; "
+                f"stale_timeout {self.p['stale_timeout']:g} s): stopping the hub at "
+                f"{self._held.position:.4f} rad and holding it until references resume")
+        return self._held
 
     def _resume(self, ns: int, q: float, dq: float, ref) -> None:
         """The first command after more than stale_timeout without one, or a first command of the run more
@@ -359,10 +406,16 @@ class ControllerNode(Node):
         self._status_pub.publish(controller_status(ns, zero, True))
 
     def _check_stale(self, ns: int) -> None:
-        """Command zero torque, stamped ``ns``, if a needed input is older than stale_timeout at ``ns``."""
+        """Command zero torque, stamped ``ns``, if a needed input is older than stale_timeout at ``ns``;
+        if only the reference is, hold the hub instead (module docstring)."""
         limit = seconds_to_ns(self.p["stale_timeout"])
         stale = [(name, ns - entry[0]) for name, entry in self._needed() if ns - entry[0] > limit]
         if not stale or ns <= self._done_ns:
+            return
+        if [name for name, _ in stale] == ["reference"]:
+            held_ns = self._newest_common(HELD_INPUTS)
+            if held_ns is not None:
+                self._compute(held_ns, hold=True)
             return
         self.stale_count += 1
         ages = ", ".join(f"{name} is {age * 1e-9:.3f} s old" for name, age in stale)

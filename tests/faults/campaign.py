@@ -303,6 +303,23 @@ for _mode in ("lockstep", "realtime"):
 # stop 0.047 mrad at 24 s.
 STOP_RUN_S = {0.05: 24, 0.5: 24, 5.0: 75}
 TRACKING_GOAL = 1e-3  # rad: q_r RMSE over the final 5 s after a fault (issue 14)
+# rad: the hub's travel while the reference is stale: the controller's stop covers dq T / 2 (rejoin_time T
+# = 1 s; 0.15 rad at the move's peak 0.29 rad/s) after stale_timeout; coasting, it travelled 0.9-2.2 rad
+HOLD_TRAVEL = 0.5
+
+
+def _longest_run(mask):
+    """The samples of the longest stretch where ``mask`` (a boolean array) holds: the stop, in a run whose
+    references are missing also one by one (a loop that misses deadlines)."""
+    import numpy as np
+
+    edges = np.flatnonzero(np.diff(np.concatenate(([0], mask.astype(np.int8), [0]))))
+    starts, ends = edges[::2], edges[1::2]
+    k = int(np.argmax(ends - starts)) if len(starts) else 0
+    out = np.zeros(len(mask), dtype=bool)
+    if len(starts):
+        out[starts[k]:ends[k]] = True
+    return out
 
 
 def _stop_case(mode: str, layout: str, target: str, seconds: float) -> Outcome:
@@ -341,8 +358,15 @@ def _stop_case(mode: str, layout: str, target: str, seconds: float) -> Outcome:
         ok = code == 0 and finite_bounded(tau, 10.0) and end <= TRACKING_GOAL
         if mode == "lockstep":
             ok = ok and end <= 2.0 * quiet
+        held = ""
+        if mode == "realtime" and target == "trajectory":  # the hub stopped and held, not left to coast
+            stop = _longest_run(~m.reference.present)
+            travel = float(np.ptp(m.q[stop, 0])) if stop.any() else math.nan  # no gap: the fault missed
+            ok = ok and travel <= HOLD_TRAVEL
+            held = f"; the hub moved {travel:.3f} rad while the reference was missing"
         observed = (
-            f"exit {code}; deadline misses {summary.get('deadline_misses', 0)}, command timeouts {timeouts}; "
+            f"exit {code}; deadline misses {summary.get('deadline_misses', 0)}, command timeouts {timeouts}"
+            f"{held}; "
             f"largest q_r error {after * 1e3:.3g} mrad in the 10 s after the stop; q_r RMSE over the final "
             f"5 s of {run_s} {end * 1e3:.3g} mrad")
         figures = {"deadline_misses": summary.get("deadline_misses", 0), "command_timeouts": timeouts,
@@ -361,8 +385,8 @@ _STOP_EXPECTED = {
     "holding the last torque; tracking recovers after SIGCONT; run completes (exit 0)",
     ("realtime", "eso"): "the controller's estimate goes stale: zero torque commanded (stale_timeout); "
     "tracking recovers after SIGCONT; run completes (exit 0)",
-    ("realtime", "trajectory"): "the controller's reference goes stale: zero torque commanded; tracking "
-    "recovers after SIGCONT; run completes (exit 0)",
+    ("realtime", "trajectory"): "the controller's reference goes stale: the hub stopped and held (not left "
+    "to coast); the reference rejoined after SIGCONT; run completes (exit 0)",
     ("realtime", "sim"): "the whole loop stopped; on SIGCONT the plant integrates the stopped time with the "
     "motor brake; tracking recovers; run completes (exit 0)",
 }
@@ -482,9 +506,14 @@ def _stopped_reader() -> Outcome:
     during = stamps[(stamps >= first) & (stamps <= last)] * 1e-9  # the run's end has a gap of its own
     gap = float(np.max(np.diff(during))) if len(during) > 1 else math.inf
     faults = sorted({m.fault for m in st if m.fault})
+    # when the first fault came, against the reader's stops (a fault outside them is not the reader's)
+    first_fault = next((s for s, m in zip(stamps, st, strict=True) if m.fault), None)
+    when = "" if first_fault is None else (
+        f" (the first {(first_fault - first) * 1e-9:+.3f} s from the first stop, which ended "
+        f"{(last - first) * 1e-9:.3f} s after it)")
     return Outcome(
         f"exit {code}; {len(during)} statuses while the reader was stopped and resumed, the longest gap "
-        f"{gap * 1e3:.1f} ms; faults: {'; '.join(faults) or 'none'}",
+        f"{gap * 1e3:.1f} ms; faults: {'; '.join(faults) or 'none'}{when}",
         code == 0 and gap <= 0.010 and not faults,
         {"longest_gap_s": gap},
     )

@@ -104,6 +104,51 @@ def test_stale_input_commands_zero_torque_and_is_flagged_until_fresh_inputs_retu
     assert node.stale_count == 1
 
 
+def test_a_stale_reference_alone_stops_the_hub_smoothly_and_holds_it_until_references_resume(ros, ctl):
+    # the trajectory stopped mid-move while the estimate and the state keep coming: zero torque would let
+    # the hub coast (2.2 rad in a 5 s stop); the law stops it instead, from the angle and rate it acts on, to
+    # rest at q + dq T / 2 in rejoin_time T, holds it there, and rejoins the reference when it resumes
+    from flexlink.control.rejoin import Rejoin
+
+    node, io = ctl
+    rosout = ros.rosout()
+    law = make_law("robust_adrc", kf=0.0)
+    io.send(1000 * MS)
+    assert not io.status_number(1).stale
+    # no reference after 1000 ms (stale_timeout 50 ms); one sample at a time (the inputs are newest-only)
+    for k in range(1060, 1071):
+        io.send(k * MS, ref=None)
+        if k > 1060:
+            io.ros.wait_for(lambda k=k: to_ns(io.status.snapshot()[-1].header.stamp) == k * MS,
+                            what=f"the hold's command of {k} ms")
+    held = io.status.snapshot()[1:]
+    start = to_ns(held[0].header.stamp)
+    assert start in (1060 * MS, 1061 * MS)  # the state whose reference is 60 ms old, or the next with both
+    T = node.p["rejoin_time"]
+    hold = RefSample(EST[0] + EST[1] * T / 2.0, 0.0, 0.0)
+    stop = Rejoin(T)
+    stop.start(start, EST[0], EST[1], hold)
+    assert all(s.stale for s in held) and [to_ns(s.header.stamp) for s in held] == list(
+        range(start, 1071 * MS, MS))
+    assert [s.tau for s in held] == [law.compute(stop(to_ns(s.header.stamp), hold), EST).tau for s in held]
+    assert held[0].tau != 0.0 and node.stale_count == 1
+    # references resume: rejoined from the hub's angle and rate, not met at once; the state's stamp may be
+    # held once more, if its estimate comes before its reference (as in realtime, a hop later)
+    for k in (1071, 1072):
+        io.send(k * MS)
+        io.ros.wait_for(lambda k=k: to_ns(io.status.snapshot()[-1].header.stamp) == k * MS,
+                        what=f"{k} ms answered")
+    back = [s for s in io.status.snapshot()[len(held) + 1:] if not s.stale]
+    resumed = to_ns(back[0].header.stamp)
+    assert resumed in (1071 * MS, 1072 * MS) and to_ns(back[-1].header.stamp) == 1072 * MS
+    rejoin = Rejoin(T)
+    rejoin.start(resumed, EST[0], EST[1], REF)
+    assert [s.tau for s in back] == [law.compute(rejoin(to_ns(s.header.stamp), REF), EST).tau for s in back]
+    said = ros.wait_for(lambda: [m.msg for m in rosout.snapshot() if "reference resumed" in m.msg])
+    assert "rejoining it from" in said[0]
+    assert [m.msg for m in rosout.snapshot() if "holding it until references resume" in m.msg]
+
+
 @pytest.mark.parametrize("state_ns", [1_797_354_588 * 10**9, 1 * MS])  # state on system time, or the others
 def test_inputs_from_different_clocks_are_named_a_clock_domain_mismatch(ros, ctl, state_ns):
     """A node on system time next to a lockstep plant: stamps decades apart, not a late input."""
