@@ -16,9 +16,9 @@ The paper's two simulated cases, as it describes them (Section 4):
   (with the paper's set b_hat = 0.22 is 190 times too small anyway: A2 fails, DESIGN §3).
 
 The paper's tables are transcribed in :data:`PAPER` with their scale factors (Table II x10^3 rad, Table IV
-urad); its modal coordinates are in rad where ours are metres of tip deflection (README), so modal rows
-compare only in trend. Verdicts are computed from the rows (:func:`verdicts`); the paper's own numbers are
-checked against each other too (:func:`paper_contradictions`).
+urad); its modal coordinates are in rad where ours are metres of tip deflection (docs/paper.md), so modal
+rows compare only in trend. Verdicts are computed from the rows (:func:`verdicts`); the paper's own numbers
+are checked against each other too (:func:`paper_contradictions`).
 """
 
 from __future__ import annotations

@@ -5,8 +5,8 @@ memory), as node parameters (:data:`RT_PARAMS`) of the nodes that own a periodic
 bridge). :func:`apply_realtime` applies them to the calling thread (priority, affinity) and the process
 (locked memory), each where the machine permits it; what it cannot apply is returned as one warning, and
 the loop runs on without it. Only the loop thread gets SCHED_FIFO: given to a whole process (DDS threads
-included) it starved the middleware's own threads on two cores and a run hung (measured, README
-"Benchmarks").
+included) it starved the middleware's own threads on two cores and a run hung (measured,
+docs/performance.md).
 
 :class:`PeriodicLoop` runs ``tick(k)`` at absolute deadlines ``start + k period`` on the monotonic clock: a
 late tick does not shift the later ones, and the periods a tick overran are reported to it so the caller

@@ -1,7 +1,7 @@
 """The sample tap: a launch's loop samples handed to its live view through shared memory, off the loop's path.
 
 A reader in another process on a loop topic costs the publishing process a DDS delivery per sample (50-60 us
-on the 2-core machine this was measured on, README "Benchmarks"), inside the 1 kHz loop; the live view took
+on the 2-core machine this was measured on, docs/performance.md), inside the 1 kHz loop; the live view took
 0.26 of the deadlines that way (issue 12). The tap costs the loop a record written into a memory-mapped file
 (a few microseconds) and wakes nobody: the view polls it at its own pace, in its own process.
 

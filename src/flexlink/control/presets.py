@@ -55,7 +55,7 @@ DEFAULT: Final[Mapping[str, float]] = MappingProxyType({
     "phi": 0.2,
     "kf": 30.0,
 })
-"""Default set, designed for the modelled Table I arm (derivation in README.md, "Parameter sets"):
+"""Default set, designed for the modelled Table I arm (derivation in docs/parameters.md):
 
 - [b_min, b_max] = [40, 55] brackets b = 1/M_r* of the model for payloads Mc in [0, 1] kg with 2 to 4
   modes (46.85 .. 49.7; with a complete modal set M_r* -> I_M, b -> 50), so A2 (eq. 23) holds with
@@ -78,14 +78,14 @@ DEFAULT: Final[Mapping[str, float]] = MappingProxyType({
   delay margin (4 samples against 9) for the same tracking (0.87 against 0.86 mrad on 4096 counts). The
   relay (phi = 0, Ks = 1) on the paper's ESO is stable on ideal measurements but not on the SRV02's
   4096-count encoder: its effective gain falls with the noise on s, and a 20 s default move ends with
-  |q_f1| 0.27 m (issue 9; README "Parameter sets").
+  |q_f1| 0.27 m (issue 9; docs/parameters.md).
 - kf = 30 1/s: active damping of the flexible modes (flexlink.control.laws.ModalDamping), for robust ADRC
   and LADRC alike. On the paper's ESO without it (the paper's hub-only law, kf = 0) the undamped first mode
   is pumped and a 60 s default move ends with q_r MAE 0.30 rad. With the modes' pull the mode decays even
   at kf = 0, but the loop then loses it to a link 20 % softer or stiffer than the model, or without
   payload; kf = 30 holds every case of that set (flexlink stability). Every 60 s run of the default set
   (Mc = 0, 0.3, 1 kg, a payload change; both laws) ends with q_r SSE <= 1.4e-7 rad and q_f1 SSE <= 2.1e-7
-  m, the vibration decaying (README "Parameter sets").
+  m, the vibration decaying (docs/parameters.md).
 """
 
 PRESETS: Final[Mapping[str, Mapping[str, float]]] = MappingProxyType({
