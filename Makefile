@@ -4,7 +4,7 @@
 #                install the core (editable) and the ament_python node packages
 #   make test    setup, then ruff + pytest
 #   make run     setup, then the default experiment through the node graph, and the batch comparison
-#   make bench   setup + bench deps, then tests/benchmarks/run.py (one JSON line per benchmark)
+#   make bench   setup + bench deps, then tests/benchmarks/run.py (one JSON line per figure) -> docs/benchmarks.md
 #   make faults  setup, then the fault campaign (tests/faults/campaign.py) -> docs/reliability.md
 #   make soak    setup, then the 30-minute realtime soak -> docs/reliability.md's soak section
 #   make observer  setup, then the default set on a 4096-count encoder (batch, 1 minute) -> docs/observer.md
@@ -120,7 +120,7 @@ run: setup
 	$(VENV)/bin/flexlink simulate --compare
 
 bench: setup $(BENCH_STAMP)
-	$(PY) tests/benchmarks/run.py
+	$(PY) tests/benchmarks/run.py --write docs/benchmarks.md
 
 # every fault case against the real graphs (about 15 minutes here); writes the results table
 faults: setup

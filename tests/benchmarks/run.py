@@ -36,8 +36,32 @@ def best_of(repeats: int, fn: Callable[[], object]) -> float:
     return min(times)
 
 
+RECORDS: list[dict] = []  # every figure emitted so far, for --write
+
+
 def emit(name: str, value: float | None, unit: str, **extra: float | str) -> None:
-    print(json.dumps({"name": name, "value": value, "unit": unit, **extra}), flush=True)
+    record = {"name": name, "value": value, "unit": unit, **extra}
+    RECORDS.append(record)
+    print(json.dumps(record), flush=True)
+
+
+def _shown(value: object) -> str:
+    if isinstance(value, float):
+        return f"{value:.4g}"
+    return "" if value is None else str(value).replace("|", "\\|")
+
+
+def figures_table(records: list[dict]) -> str:
+    """The records of one benchmark as a Markdown table: each figure with its goal, the baseline measured in
+    the same run and their ratio, where it has them, and its other fields."""
+    rows = ["| figure | value | goal | baseline (same run) | ratio | also measured |",
+            "|---|---|---|---|---|---|"]
+    shown = {"name", "value", "unit", "goal", "baseline", "ratio"}
+    for r in records:
+        more = "; ".join(f"{k} {_shown(v)}" for k, v in r.items() if k not in shown)
+        rows.append(f"| `{r['name']}` | {_shown(r['value'])} {r['unit']} | {_shown(r.get('goal'))} | "
+                    f"{_shown(r.get('baseline'))} | {_shown(r.get('ratio'))} | {more} |")
+    return "\n".join(rows)
 
 
 def bench_batch_sim() -> None:
@@ -677,21 +701,27 @@ def main(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(description="flexlink's benchmarks: one JSON line per figure")
     parser.add_argument("names", nargs="*", metavar="NAME",
                         help=f"benchmarks to run (default: all): {', '.join(BENCHMARKS)}")
-    parser.add_argument("--write", type=Path, help="soak: put its figures in this file's soak section")
+    parser.add_argument("--write", type=Path, metavar="FILE",
+                        help="put each benchmark's figures in its section of FILE (the soak its own), with "
+                             "the commit, the date and a calibration of the machine")
     args = parser.parse_args(argv)
     unknown = [n for n in args.names if n not in BENCHMARKS]
     if unknown:
         parser.error(f"unknown benchmark(s) {', '.join(unknown)}; known: {', '.join(BENCHMARKS)}")
-    if args.write is not None and "soak" not in (args.names or BENCHMARKS):
-        parser.error("--write: only the soak writes a section; name it: run.py soak --write FILE")
     # an isolated domain and localhost discovery, as the tests use: no other graph is measured by mistake
     os.environ.setdefault("ROS_DOMAIN_ID", "91")
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     for name in args.names or list(BENCHMARKS):
         if name == "soak":
             bench_soak(write=args.write)
-        else:
-            BENCHMARKS[name]()
+            continue
+        before, first = calibration_s(), len(RECORDS)
+        BENCHMARKS[name]()
+        if args.write is not None:
+            write_section(args.write, f"bench {name}", "\n".join([
+                f"### {name}", "",
+                f"`python tests/benchmarks/run.py {name}`. {provenance((before, calibration_s()))}", "",
+                figures_table(RECORDS[first:])]))
     return 0
 
 
