@@ -250,7 +250,7 @@ def cmd_launch(args: argparse.Namespace) -> int:
             result = launch.wait(timeout=args.timeout)
         ticker.stop()
         if recorder is not None:
-            _close_recording(recorder)
+            _close_recording(recorder, mode)
             recorder = None
         if result.returncode != 0:
             print(f"flexlink launch: {result.message}", file=sys.stderr)
@@ -284,7 +284,7 @@ def cmd_launch(args: argparse.Namespace) -> int:
         if tap is not None:
             tap.unlink(missing_ok=True)
         if recorder is not None:  # a node died or Ctrl-C: the bag is still closed properly
-            _close_recording(recorder)
+            _close_recording(recorder, mode)
         if monitor is not None:
             monitor.close()
         if ticker is not None:
@@ -318,8 +318,9 @@ def _launch_progress(status: StatusLine, duration: float | None, tap: Path | Non
     return Ticker(status, tick, on_stop=reader.close)
 
 
-def _close_recording(recorder: Any) -> None:
-    """Close the bag and print, per topic, what arrived against one message per sample (see recorder)."""
+def _close_recording(recorder: Any, mode: str | None = None) -> None:
+    """Close the bag and print, per topic, what arrived against one message per sample (see recorder); what
+    "missing" means depends on the run's ``mode`` (None: a recording of whatever runs)."""
     recorder.settle()
     recorder.close()
     print(f"\nrecorded {recorder.path}:", file=sys.stderr)
@@ -329,9 +330,11 @@ def _close_recording(recorder: Any) -> None:
         missing += short
         versus = f" of {expected} expected, {short} missing" if expected is not None else ""
         print(f"  {topic:<28} {received:>8}{versus}", file=sys.stderr)
-    print(
-        f"  missing in total: {missing} (one message per sample expected: exact in lockstep)", file=sys.stderr
-    )
+    meaning = {"lockstep": "every sample is answered in lockstep: any missing one was lost",
+               "realtime": "in realtime, samples the loop did not answer in time count too (the plant's "
+                           "summary counts its missed deadlines)"}.get(
+        mode or "", "exact in lockstep; in realtime, samples the loop did not answer count too")
+    print(f"  missing in total: {missing} (one message per sample expected: {meaning})", file=sys.stderr)
 
 
 def cmd_bag(args: argparse.Namespace) -> int:

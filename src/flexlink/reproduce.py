@@ -424,8 +424,9 @@ def _rmse(result: Mapping[str, Any], coord: str = "q_r") -> float:
     return float(result["metrics"][coord]["RMSE"])
 
 
-def _g(x: float) -> str:
-    return "diverged" if x == math.inf else f"{x:.3g}"
+def _g(x: float, unit: str = "") -> str:
+    """``x`` to 3 digits with its unit, or "diverged" (a diverged run's errors are infinite), unitless."""
+    return "diverged" if x == math.inf else f"{x:.3g}{' ' + unit if unit else ''}"
 
 
 def sweep(results: Mapping[Run, dict[str, Any]], table: str, preset: str, name: str) -> dict[float, dict]:
@@ -455,7 +456,7 @@ def verdicts(results: Mapping[Run, dict[str, Any]], graph: Sequence[GraphRun] = 
                     tag + "RMSE falls as omega0 rises from 150 to 250 rad/s",
                     "Sec. 4, Table II, Fig. 3",
                     _holds(falls),
-                    f"q_r RMSE {_g(rm[150.0])} rad at 150, {_g(rm[200.0])} at 200, {_g(rm[250.0])} at 250",
+                    f"q_r RMSE {_g(rm[150.0], 'rad')} at 150, {_g(rm[200.0])} at 200, {_g(rm[250.0])} at 250",
                 )
             )
             out.append(
@@ -463,7 +464,7 @@ def verdicts(results: Mapping[Run, dict[str, Any]], graph: Sequence[GraphRun] = 
                     tag + "omega0 < 100: smooth but with high error",
                     "Sec. 4, Table II",
                     _holds(rm[20.0] > 2 * rm[250.0]),
-                    f"q_r RMSE {_g(rm[20.0])} rad at 20 vs {_g(rm[250.0])} at 250",
+                    f"q_r RMSE {_g(rm[20.0], 'rad')} at 20 vs {_g(rm[250.0])} at 250",
                 )
             )
             top = max(OMEGA0_BEYOND, key=lambda k: rm[k])
@@ -473,8 +474,8 @@ def verdicts(results: Mapping[Run, dict[str, Any]], graph: Sequence[GraphRun] = 
                     tag + "above omega0 ~ 260 the error increases and chattering appears",
                     "Sec. 4, Tables II-III",
                     _holds(rises),
-                    f"q_r RMSE {_g(rm[250.0])} rad at 250, {_g(rm[top])} at {top:g} (largest beyond "
-                    f"250); torque chatter {_g(ch[250.0])} -> {_g(ch[400.0])} N m/sample at 400",
+                    f"q_r RMSE {_g(rm[250.0], 'rad')} at 250, {_g(rm[top])} at {top:g} (largest beyond "
+                    f"250); torque chatter {_g(ch[250.0])} -> {_g(ch[400.0], 'N m/sample')} at 400",
                 )
             )
             best = min(rm, key=rm.get)
@@ -483,7 +484,7 @@ def verdicts(results: Mapping[Run, dict[str, Any]], graph: Sequence[GraphRun] = 
                     tag + "the best omega0 is 250 rad/s",
                     "Sec. 4",
                     _holds(240.0 <= best <= 260.0),
-                    f"smallest q_r RMSE at omega0 = {best:g} ({_g(rm[best])} rad)",
+                    f"smallest q_r RMSE at omega0 = {best:g} ({_g(rm[best], 'rad')})",
                 )
             )
             out.append(
@@ -491,7 +492,7 @@ def verdicts(results: Mapping[Run, dict[str, Any]], graph: Sequence[GraphRun] = 
                     tag + "the estimate converges faster (smaller error) as omega0 rises",
                     "Sec. 4, Table III",
                     _holds(est[250.0] < est[150.0] and est[400.0] < est[250.0]),
-                    f"x1 estimation RMSE {_g(est[150.0])} rad at 150, {_g(est[250.0])} at 250, "
+                    f"x1 estimation RMSE {_g(est[150.0], 'rad')} at 150, {_g(est[250.0])} at 250, "
                     f"{_g(est[400.0])} at 400",
                 )
             )
@@ -504,7 +505,7 @@ def verdicts(results: Mapping[Run, dict[str, Any]], graph: Sequence[GraphRun] = 
                     tag + "errors are reduced as Ks rises up to 0.018",
                     "Sec. 4, Table IV, Fig. 4",
                     _holds(rm[0.018] <= rm[0.010] and rm[0.018] <= rm[0.002]),
-                    f"q_r RMSE {_g(rm[0.002])} rad at Ks 0.002, {_g(rm[0.010])} at 0.010, "
+                    f"q_r RMSE {_g(rm[0.002], 'rad')} at Ks 0.002, {_g(rm[0.010])} at 0.010, "
                     f"{_g(rm[0.018])} at 0.018",
                 )
             )
@@ -514,8 +515,8 @@ def verdicts(results: Mapping[Run, dict[str, Any]], graph: Sequence[GraphRun] = 
                     tag + "beyond Ks = 0.018 chattering appears and the performance worsens",
                     "Sec. 4, Table IV, Fig. 4",
                     _holds(worse),
-                    f"q_r RMSE {_g(rm[0.018])} -> {_g(rm[0.198])} rad (0.198), {_g(rm[2.0])} (2); "
-                    f"chatter {_g(ch[0.018])} -> {_g(ch[0.198])} -> {_g(ch[2.0])} N m/sample",
+                    f"q_r RMSE {_g(rm[0.018])} -> {_g(rm[0.198], 'rad')} (0.198), {_g(rm[2.0])} (2); "
+                    f"chatter {_g(ch[0.018])} -> {_g(ch[0.198])} -> {_g(ch[2.0], 'N m/sample')}",
                 )
             )
         v = {
@@ -541,7 +542,7 @@ def verdicts(results: Mapping[Run, dict[str, Any]], graph: Sequence[GraphRun] = 
                     tag + "traditional ADRC has the lower SSE (the switching term chatters)",
                     "Sec. 4, Table V",
                     _holds(lad["SSE"] < rob["SSE"]),
-                    f"SSE robust {_g(rob['SSE'])}, traditional {_g(lad['SSE'])} rad",
+                    f"SSE robust {_g(rob['SSE'])}, traditional {_g(lad['SSE'], 'rad')}",
                 )
             )
             vi = [res for r, res in results.items() if r.table == "VI" and r.preset == preset]
@@ -553,7 +554,7 @@ def verdicts(results: Mapping[Run, dict[str, Any]], graph: Sequence[GraphRun] = 
                         tag + "with f != f_hat, b != b_hat the performance is not affected much",
                         "Sec. 4, Table VI, Fig. 7",
                         _holds(ru <= 2 * rb),
-                        f"q_r RMSE {_g(rb)} -> {_g(ru)} rad",
+                        f"q_r RMSE {_g(rb)} -> {_g(ru, 'rad')}",
                     )
                 )
                 out.append(
@@ -561,8 +562,8 @@ def verdicts(results: Mapping[Run, dict[str, Any]], graph: Sequence[GraphRun] = 
                         tag + "... and chattering is reduced, the errors smaller",
                         "Sec. 4, Table VI",
                         _holds(ru < rb and u["chatter_Nm"] < base["chatter_Nm"]),
-                        f"q_r RMSE {_g(rb)} -> {_g(ru)} rad; chatter {_g(base['chatter_Nm'])} -> "
-                        f"{_g(u['chatter_Nm'])} N m/sample",
+                        f"q_r RMSE {_g(rb)} -> {_g(ru, 'rad')}; chatter {_g(base['chatter_Nm'])} -> "
+                        f"{_g(u['chatter_Nm'], 'N m/sample')}",
                     )
                 )
             ct = [res for r, res in results.items() if r.table == "fig8"]
@@ -573,7 +574,8 @@ def verdicts(results: Mapping[Run, dict[str, Any]], graph: Sequence[GraphRun] = 
                         tag + "computed torque tracks well, with larger errors than robust ADRC",
                         "Sec. 4, Fig. 8",
                         _holds(rc < 0.01 * _MOVE and rc > rr),
-                        f"q_r RMSE computed torque {_g(rc)}, robust ADRC {_g(rr)} rad (move {_MOVE:.3g} rad)",
+                        f"q_r RMSE computed torque {_g(rc)}, robust ADRC {_g(rr, 'rad')} "
+                        f"(move {_MOVE:.3g} rad)",
                     )
                 )
     for g in graph:
@@ -594,7 +596,7 @@ def verdicts(results: Mapping[Run, dict[str, Any]], graph: Sequence[GraphRun] = 
                         "[rig, paper experiment set] robust ADRC tracks the desired trajectories",
                         "Sec. 5, Fig. 12",
                         _holds(r["RMSE"] < 0.05 * _MOVE),
-                        f"virtual rig q_r RMSE {_g(r['RMSE'])} rad, MAE {_g(r['MAE'])} rad (move "
+                        f"virtual rig q_r RMSE {_g(r['RMSE'], 'rad')}, MAE {_g(r['MAE'], 'rad')} (move "
                         f"{_MOVE:.3g} rad); not hardware tested",
                     )
                 )

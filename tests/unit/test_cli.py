@@ -114,3 +114,24 @@ def test_the_cli_loads_no_arm_model_until_a_command_needs_it():
     done = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr
     assert done.stdout.strip() == "[]"
+
+
+@pytest.mark.parametrize("mode, says", [("lockstep", "any missing one was lost"),
+                                        ("realtime", "did not answer in time count too")])
+def test_a_recording_s_summary_says_what_missing_means_in_its_mode(capsys, mode, says):
+    from flexlink.cli import _close_recording
+
+    class Recorder:  # what _close_recording reads of flexlink.ros.recorder.Recorder
+        path = "bags/x"
+
+        def settle(self) -> None: ...
+
+        def close(self) -> None: ...
+
+        def loss_report(self):
+            return [("/joint_states", 9990, 10000), ("/rosout", 12, None)]
+
+    _close_recording(Recorder(), mode)
+    err = capsys.readouterr().err
+    assert "/joint_states                    9990 of 10000 expected, 10 missing" in err
+    assert "missing in total: 10 (" in err and says in err and ("lockstep" in err) == (mode == "lockstep")

@@ -98,6 +98,8 @@ def test_a_diverged_run_is_a_result_shown_as_diverged_and_null_in_json():
     line = next(json.loads(x) for x in rep.json_lines() if '"source": "ours"' in x)
     assert line["metrics"]["q_r"]["RMSE"] is None and line["diverged"]
     assert rp._cell(res["metrics"]["q_r"]["RMSE"]) == "diverged"
+    # in a verdict's numbers a diverged value carries no unit ("q_r RMSE diverged rad at 20" read wrong)
+    assert (rp._g(math.inf, "rad"), rp._g(0.00123, "rad"), rp._g(2.0)) == ("diverged", "0.00123 rad", "2")
 
 
 def test_json_is_one_strict_object_per_line_with_the_papers_values_as_paper_rows(tmp_path):
