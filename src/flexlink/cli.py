@@ -159,6 +159,14 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _reproducible(name: str) -> str:
+    """One WHAT of ``flexlink reproduce`` (a type, not choices: argparse checks an empty list of a nargs="*"
+    positional against its choices, which then had to list [] among them)."""
+    if name not in reproduce.WHAT:
+        raise argparse.ArgumentTypeError(f"unknown {name!r}; known: {', '.join(reproduce.WHAT)}")
+    return name
+
+
 def cmd_reproduce(args: argparse.Namespace) -> int:
     status = StatusLine("reproduce")
     rep = reproduce.reproduce(args.what, jobs=args.jobs, graph=not args.no_graph,
@@ -669,7 +677,7 @@ def build_parser() -> argparse.ArgumentParser:
     _node_parser(sub)
 
     p = sub.add_parser("reproduce", help="the paper's Tables II-VI, Figs. 3-8 and 12 next to ours, verdicts")
-    p.add_argument("what", nargs="*", choices=(*reproduce.WHAT, []), metavar="WHAT",
+    p.add_argument("what", nargs="*", type=_reproducible, metavar="WHAT",
                    help=f"what to reproduce, among {', '.join(reproduce.WHAT)} (default: all)")
     p.add_argument("--report", type=Path, metavar="DIR", help="write DIR/report.md, the tables and figures")
     p.add_argument("--json", action="store_true", help="one JSON object per run, paper value and verdict")

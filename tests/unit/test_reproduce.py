@@ -121,7 +121,7 @@ def test_json_is_one_strict_object_per_line_with_the_papers_values_as_paper_rows
 
 
 @pytest.mark.parametrize("args, message", [
-    (["table9"], "invalid choice: 'table9'"),
+    (["table9"], "unknown 'table9'; known: table2, table3, table4, table5, table6, fig8, fig12 ("),  # no []
     (["--jobs", "0"], "must be >= 1"),
 ])
 def test_bad_arguments_exit_2_with_the_reason(args, message):
