@@ -26,9 +26,11 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 import subprocess
 import sys
 import tempfile
+import textwrap
 import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -42,6 +44,7 @@ from flexlink.errors import ModelError, ParameterError
 from flexlink.trajectory import TRAJECTORY_PARAMS
 
 WHAT = ("table2", "table3", "table4", "table5", "table6", "fig8", "fig12")
+TABLE_OF = {"table2": "II", "table3": "III", "table4": "IV", "table5": "V", "table6": "VI"}
 COORDS = ("q_r", "q_f1", "q_f2")
 PRESETS = ("paper", "default")
 
@@ -796,11 +799,19 @@ def graph_table(
     return title, header, rows
 
 
+TEXT_WIDTH = 110  # characters: the last column of a text table wraps to keep its lines within this
+
+
 def text_table(title: str, header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
     widths = [max(len(str(x)) for x in col) for col in zip(header, *rows, strict=True)]
+    widths[-1] = max(len(header[-1]), min(widths[-1], TEXT_WIDTH - sum(w + 2 for w in widths[:-1])))
     line = "  ".join
-    out = [title, line(h.ljust(w) for h, w in zip(header, widths, strict=True))]
-    out += [line(str(c).ljust(w) for c, w in zip(row, widths, strict=True)) for row in rows]
+    out = [title, line(h.ljust(w) for h, w in zip(header, widths, strict=True)).rstrip()]
+    for row in rows:
+        last = textwrap.wrap(str(row[-1]), widths[-1]) or [""]
+        cells = [str(c).ljust(w) for c, w in zip(row[:-1], widths, strict=False)]
+        out.append(line([*cells, last[0]]).rstrip())
+        out += [line([" " * w for w in widths[:-1]] + [more]) for more in last[1:]]
     return "\n".join(out) + "\n"
 
 
@@ -835,7 +846,10 @@ class Reproduction:
         )
 
     def verdicts(self) -> list[Verdict]:
-        return verdicts(self.runs, self.graph) + paper_contradictions()
+        """The verdicts of the runs, and the paper's contradictions that involve a table reproduced."""
+        tables = {TABLE_OF[w] for w in self.what if w in TABLE_OF}
+        return verdicts(self.runs, self.graph) + [
+            v for v in paper_contradictions() if tables & set(re.findall(r"\b[IVX]+\b", v.source))]
 
     def json_lines(self) -> list[str]:
         lines = []

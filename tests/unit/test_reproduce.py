@@ -133,3 +133,14 @@ def test_python_dash_m_flexlink_is_the_command():
     done = subprocess.run([*FLEXLINK, "--help"], capture_output=True, text=True, timeout=60)
     assert done.returncode == 0 and "reproduce" in done.stdout
     assert Path(rp.__file__).with_name("__main__.py").is_file()
+
+
+def test_a_text_table_keeps_its_lines_within_the_width_and_a_table_gets_its_own_contradictions_only():
+    long = "evidence " * 40
+    table = rp.text_table("Verdicts", ["verdict", "evidence"], [["holds", long], ["does not hold", "short"]])
+    lines = table.splitlines()
+    assert max(map(len, lines)) <= rp.TEXT_WIDTH and len(lines) > 4  # wrapped, not cut
+    assert " ".join(" ".join(lines[2:-1]).split()) == " ".join(("holds " + long).split())
+    table5 = rp.Reproduction(("table5",), {}, [], 0.0)
+    sources = {v.source for v in table5.verdicts() if v.verdict == "contradiction"}
+    assert sources == {"Table V"} and len(rp.paper_contradictions()) > 2  # not the other tables' (II-IV, VI)
