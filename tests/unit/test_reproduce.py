@@ -12,7 +12,10 @@ from pathlib import Path
 
 import pytest
 
+import flexlink
 from flexlink import reproduce as rp
+from flexlink.reproduce.claims import _g
+from flexlink.reproduce.tables import _cell
 from flexlink.sim import run as simulate_run
 
 FLEXLINK = [sys.executable, "-m", "flexlink"]
@@ -97,9 +100,9 @@ def test_a_diverged_run_is_a_result_shown_as_diverged_and_null_in_json():
     rep = rp.Reproduction(("table2",), {run: res}, [], 0.0)
     line = next(json.loads(x) for x in rep.json_lines() if '"source": "ours"' in x)
     assert line["metrics"]["q_r"]["RMSE"] is None and line["diverged"]
-    assert rp._cell(res["metrics"]["q_r"]["RMSE"]) == "diverged"
+    assert _cell(res["metrics"]["q_r"]["RMSE"]) == "diverged"
     # in a verdict's numbers a diverged value carries no unit ("q_r RMSE diverged rad at 20" read wrong)
-    assert (rp._g(math.inf, "rad"), rp._g(0.00123, "rad"), rp._g(2.0)) == ("diverged", "0.00123 rad", "2")
+    assert (_g(math.inf, "rad"), _g(0.00123, "rad"), _g(2.0)) == ("diverged", "0.00123 rad", "2")
 
 
 def test_json_is_one_strict_object_per_line_with_the_papers_values_as_paper_rows(tmp_path):
@@ -132,7 +135,7 @@ def test_bad_arguments_exit_2_with_the_reason(args, message):
 def test_python_dash_m_flexlink_is_the_command():
     done = subprocess.run([*FLEXLINK, "--help"], capture_output=True, text=True, timeout=60)
     assert done.returncode == 0 and "reproduce" in done.stdout
-    assert Path(rp.__file__).with_name("__main__.py").is_file()
+    assert Path(flexlink.__file__).with_name("__main__.py").is_file()
 
 
 def test_a_text_table_keeps_its_lines_within_the_width_and_a_table_gets_its_own_contradictions_only():
