@@ -14,6 +14,7 @@ from pathlib import Path
 import pytest
 
 from flexlink.cli import build_parser, main
+from flexlink.cli.args import port, positive_int
 
 # the positionals that make each command line otherwise valid
 VALID = {
@@ -53,9 +54,9 @@ def leaves(parser: argparse.ArgumentParser, path: tuple[str, ...] = ()):
 def kind(action: argparse.Action) -> str | None:
     """What a numeric option takes (BAD_NUMBERS' keys), or None for other options."""
     name = getattr(action.type, "__name__", "")
-    if name == "_port":
+    if action.type is port:
         return "port"
-    if action.type is int or name == "_positive_int":
+    if action.type is int or action.type is positive_int:
         return "int"
     if name == "number" or action.type is float:
         return "float"
