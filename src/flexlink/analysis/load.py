@@ -286,6 +286,32 @@ def _summary(store: Any, raw: RawTopic) -> dict[str, str]:
     return {kv.key: kv.value for status in msg.status for kv in status.values}
 
 
+def _series(high: dict, roles: dict[str, str], base: np.ndarray, notes: list[str]) -> dict[str, Series]:
+    """Reference, estimate and controller status aligned on the states' stamps ``base``; what does not
+    align is said in ``notes``."""
+    series = {}
+    for role, names in (("reference", ("position", "velocity", "acceleration")),
+                        ("eso/estimate", ("x1_hat", "x2_hat", "f_hat", "omega0", "b0")),
+                        ("controller/status", ("law", "s", "u0", "tau_unsaturated", "tau", "saturated",
+                                               "lyapunov", "stale"))):
+        if role not in high:
+            continue
+        if not high[role]:
+            notes.append(f"{roles[role]} has no messages: {_SKIPPED.get(role, 'no metrics')}")
+            continue
+        cols, dropped = _by_stamp(high[role])
+        if dropped:
+            notes.append(f"{roles[role]}: {dropped} repeated stamps kept once")
+        series[role] = s = _align(role, roles[role], base, cols, names)
+        unmatched = s.messages - int(s.present.sum())
+        if unmatched:
+            notes.append(f"{roles[role]}: {unmatched} messages have a stamp of no joint_states sample")
+        missing = base.size - int(s.present.sum())
+        if missing:
+            notes.append(f"{roles[role]}: {missing} of {base.size} samples have no message")
+    return series
+
+
 def load_run(bag: Path | str, namespace: str | None = None, progress: Progress | None = None) -> RunData:
     """Read the run recorded in ``bag`` (see the module docstring). Raises AnalysisError for a bag that
     cannot be analysed, saying what was read. ``progress`` receives progress lines of long reads."""
@@ -323,26 +349,7 @@ def load_run(bag: Path | str, namespace: str | None = None, progress: Progress |
                             f"{states['effort'].shape[1]}")
     t = (base - base[0]) / 1e9  # correctly rounded seconds
 
-    series = {}
-    for role, names in (("reference", ("position", "velocity", "acceleration")),
-                        ("eso/estimate", ("x1_hat", "x2_hat", "f_hat", "omega0", "b0")),
-                        ("controller/status", ("law", "s", "u0", "tau_unsaturated", "tau", "saturated",
-                                               "lyapunov", "stale"))):
-        if role not in high:
-            continue
-        if not high[role]:
-            notes.append(f"{roles[role]} has no messages: {_SKIPPED.get(role, 'no metrics')}")
-            continue
-        cols, dropped = _by_stamp(high[role])
-        if dropped:
-            notes.append(f"{roles[role]}: {dropped} repeated stamps kept once")
-        series[role] = s = _align(role, roles[role], base, cols, names)
-        unmatched = s.messages - int(s.present.sum())
-        if unmatched:
-            notes.append(f"{roles[role]}: {unmatched} messages have a stamp of no joint_states sample")
-        missing = base.size - int(s.present.sum())
-        if missing:
-            notes.append(f"{roles[role]}: {missing} of {base.size} samples have no message")
+    series = _series(high, roles, base, notes)
     if not series["reference"].present.any():
         raise AnalysisError(f"{name}: no {roles['reference']} message has the stamp of a "
                             f"{roles['joint_states']} sample: nothing to compare")

@@ -85,24 +85,7 @@ def cmd_launch(args: argparse.Namespace) -> int:
             print(f"flexlink launch: {result.message}", file=sys.stderr)
             return result.returncode
         if monitor is not None:
-            monitor.settle()
-            table, counts = monitor.table()
-            if args.json:
-                print(
-                    json.dumps(
-                        {"graph": graph.source.stem, "mode": mode, "metrics": table, "samples": counts},
-                        default=jsonable,
-                    )
-                )
-            else:
-                print(
-                    f"\nreceived {counts['joint_states']} joint_states, {counts['reference']} reference, "
-                    f"{counts['aligned']} aligned by stamp"
-                )
-                if table:
-                    from flexlink.metrics import print_table
-
-                    print_table({f"{graph.source.stem} ({mode})": table})
+            _print_metrics(monitor, graph.source.stem, mode, args.json)
         return 0
     except KeyboardInterrupt:
         if ticker is not None:
@@ -118,6 +101,22 @@ def cmd_launch(args: argparse.Namespace) -> int:
             monitor.close()
         if ticker is not None:
             ticker.stop()
+
+
+def _print_metrics(monitor: Any, graph: str, mode: str, as_json: bool) -> None:
+    """``launch --metrics``: the run's Table V metrics from what the run monitor received."""
+    monitor.settle()
+    table, counts = monitor.table()
+    if as_json:
+        out = {"graph": graph, "mode": mode, "metrics": table, "samples": counts}
+        print(json.dumps(out, default=jsonable))
+        return
+    print(f"\nreceived {counts['joint_states']} joint_states, {counts['reference']} reference, "
+          f"{counts['aligned']} aligned by stamp")
+    if table:
+        from flexlink.metrics import print_table
+
+        print_table({f"{graph} ({mode})": table})
 
 
 def _launch_progress(status: StatusLine, duration: float | None, tap: Path | None) -> Ticker:

@@ -103,6 +103,31 @@ def run_node(node_factory: Callable[[], Node], args: Sequence[str] | None = None
     return run_nodes([node_factory], args, udp=udp_only([node_factory]))
 
 
+def _close(nodes: Sequence[Node], tap: Any) -> None:
+    """The nodes' end, spinning over: each stopped (before anything that can wait), the tap's last batch
+    written, each node's publishers flushed (one budget for the process) and the node destroyed."""
+    for node in nodes:
+        stop = getattr(node, "stop", None)
+        if callable(stop):
+            stop()
+    if tap is not None:
+        tap.flush()  # the last batch of each tapped publisher (the recorder reads it after we end)
+    flush = FLUSH_TIMEOUT
+    if parent_died():  # nobody reads our output any more: a write would raise BrokenPipeError
+        flush = ORPHAN_FLUSH_TIMEOUT
+        sys.stdout = sys.stderr = open(os.devnull, "w")  # noqa: SIM115 - until the process ends
+    end = time.monotonic() + flush  # one budget for all the nodes of the process
+    for node in nodes:
+        try:
+            if rclpy.ok() and not flush_publishers(node, max(0.0, end - time.monotonic())):
+                print(f"warning: a subscriber of {node.get_name()} did not acknowledge everything within "
+                      f"{flush:g} s; what it had not received is lost with this process", file=sys.stderr)
+        except KeyboardInterrupt:
+            print("warning: flushing the publishers interrupted by a second signal", file=sys.stderr)
+        node.destroy_node()
+    rclpy.try_shutdown()
+
+
 def run_nodes(node_factories: Sequence[Callable[[], Node]], args: Sequence[str] | None = None,
               realtime: RealtimeSettings = NORMAL, udp: bool = False) -> int:
     """Run nodes in this process, on one :class:`~flexlink.ros.executor.LeanExecutor`, until shutdown;
@@ -165,27 +190,7 @@ def run_nodes(node_factories: Sequence[Callable[[], Node]], args: Sequence[str] 
             raise
     finally:
         executor.shutdown()
-        for node in nodes:
-            stop = getattr(node, "stop", None)
-            if callable(stop):
-                stop()
-        if tap is not None:
-            tap.flush()  # the last batch of each tapped publisher (the recorder reads it after we end)
-        flush = FLUSH_TIMEOUT
-        if parent_died():  # nobody reads our output any more: a write would raise BrokenPipeError
-            flush = ORPHAN_FLUSH_TIMEOUT
-            sys.stdout = sys.stderr = open(os.devnull, "w")  # noqa: SIM115 - until the process ends
-        end = time.monotonic() + flush  # one budget for all the nodes of the process
-        for node in nodes:
-            try:
-                if rclpy.ok() and not flush_publishers(node, max(0.0, end - time.monotonic())):
-                    print(f"warning: a subscriber of {node.get_name()} did not acknowledge everything within "
-                          f"{flush:g} s; what it had not received is lost with this process",
-                          file=sys.stderr)
-            except KeyboardInterrupt:
-                print("warning: flushing the publishers interrupted by a second signal", file=sys.stderr)
-            node.destroy_node()
-        rclpy.try_shutdown()
+        _close(nodes, tap)
     if parent_died():
         # orphaned: the nodes are stopped, flushed and destroyed; the interpreter's own teardown (DDS and
         # module finalizers) took another 1.5 s here, beyond the second a node may outlive its launcher
