@@ -12,11 +12,11 @@ trivial nodes: 950 lockstep steps/s, 6 % of realtime deadlines met). This execut
   callbacks of what is ready directly: timers, subscriptions (typed and raw), services, clients, guard
   conditions and waitables; coroutine callbacks and futures' done callbacks run as Tasks, as in rclpy;
 - while periodic ticks (:meth:`LeanExecutor.every`, the realtime plant) sleep to their deadlines, lets a
-  thread of its own (:class:`_WaitThread`) block in rcl_wait and sleeps on a condition variable: an rcl_wait
-  costs about 100 us of CPU on Fast DDS whatever it waits for, a timed wait on a lock what a sleep does (the
-  realtime container: 500 -> 425 ms of CPU per second at 1 kHz, alternated runs in a slow hour). A process
-  woken by DDS waits in rcl_wait itself: a wait thread would add a thread switch to each of its wakes (the
-  virtual rig's control container answered fewer samples with it);
+  thread of its own (:class:`~flexlink.ros.wait_thread.WaitThread`) block in rcl_wait and sleeps on a
+  condition variable: an rcl_wait costs about 100 us of CPU on Fast DDS whatever it waits for, a timed wait
+  on a lock what a sleep does (the realtime container: 500 -> 425 ms of CPU per second at 1 kHz, alternated
+  runs in a slow hour). A process woken by DDS waits in rcl_wait itself: a wait thread would add a thread
+  switch to each of its wakes (the virtual rig's control container answered fewer samples with it);
 - polls the QoS event handlers (incompatible QoS or type, matched, deadline...: two or more per publisher
   and subscription, 30 in the control container) in a second wait set every ``EVENT_POLL`` s instead of
   waiting on them: they are reports, and re-adding them on every wake cost more than the control callbacks
@@ -43,8 +43,8 @@ Callback groups are not consulted: one thread runs every callback, so nothing ru
 
 It relies on rclpy internals (``_rclpy.WaitSet``, the entity handles, ``Subscription._callback_type``,
 ``Client.get_pending_request``, ``Waitable.add_to_wait_set``), as of rclpy 7.1.6 (Jazzy), pinned in
-requirements/runtime.txt; tests/nodes/test_executor.py pins the behaviour relied on. This is the only module
-that touches them.
+requirements/runtime.txt; tests/nodes/test_executor.py pins the behaviour relied on. This module and its wait
+thread (flexlink.ros.wait_thread) are the only ones that touch them.
 """
 
 from __future__ import annotations
@@ -74,13 +74,11 @@ from rclpy.task import Future, Task
 
 from flexlink.errors import FlexlinkError
 from flexlink.ros.intra import IntraProcess, LocalSubscription
+from flexlink.ros.wait_thread import WaitThread
 
 RCLPY_VERSION = "7.1.6"  # the rclpy whose internals this module uses (tests check the installed one)
 MAX_WAIT = 0.05  # s: the longest one wait lasts, so a signal is handled within about this time
 EVENT_POLL = 0.1  # s between polls of the QoS event handlers
-# ns: the longest the wait thread's rcl_wait lasts (the executor's guard condition wakes it sooner for a
-# rebuild or shutdown; this bounds a lost wake)
-WAIT_THREAD_TIMEOUT = 1_000_000_000
 # s: the longest a chain of local deliveries runs before the wait set is polled (timers, services, DDS),
 # when no wait thread waits on it; a lockstep container's chain never ends by itself
 DDS_POLL = 0.001
@@ -139,74 +137,6 @@ class Periodic:
         self.done = True
 
 
-class _WaitThread:
-    """The thread that blocks in rcl_wait on the executor's wait set, so the executor thread itself sleeps
-    on a condition variable: an rcl_wait costs about 100 us of CPU whatever it waits for (Fast DDS, 2-core
-    VM in a slow hour; with two guard conditions as with 34 entities), once per sample when the executor
-    slept in it until a realtime deadline; a timed wait on a lock costs what a sleep does, and the chain of
-    local deliveries after a tick checks for DDS work without a wait(0).
-
-    One wait at a time, in turns, as a state under one lock (a signal may interrupt the executor thread
-    anywhere, and the state stays right): ``idle``, the wait set is the executor's; :meth:`arm` hands it a
-    filled set (``armed``); its wait returned (``done``), and :meth:`collect` gives the set back (``idle``).
-    It holds no reference to the executor (an executor dropped without shutdown leaves only this thread,
-    blocked)."""
-
-    def __init__(self) -> None:
-        self._cv = threading.Condition(threading.Lock())
-        self.state = "idle"
-        self._handle: Any = None
-        self._stop = False
-        self._thread: threading.Thread | None = None
-        self.error: BaseException | None = None  # what the last wait raised, re-raised by the executor
-        self.waits = 0  # rcl_waits done (tests check that a periodic tick needs none)
-
-    def arm(self, handle: Any) -> None:
-        with self._cv:
-            self._handle, self.state = handle, "armed"
-            if self._thread is None:
-                self._thread = threading.Thread(target=self._run, name="flexlink-rcl-wait", daemon=True)
-                self._thread.start()
-            self._cv.notify_all()
-
-    def collect(self, timeout: float) -> bool:
-        """Wait up to ``timeout`` s for the armed wait to return; True if it did (the set is idle again)."""
-        with self._cv:
-            if self.state == "armed" and timeout > 0.0:
-                self._cv.wait(timeout)
-            if self.state == "done":
-                self.state = "idle"
-                return True
-            return False
-
-    def _run(self) -> None:
-        while True:
-            with self._cv:
-                while self.state != "armed" and not self._stop:
-                    self._cv.wait()
-                if self._stop:
-                    return
-                handle = self._handle
-            try:
-                handle.wait(WAIT_THREAD_TIMEOUT)  # releases the GIL
-            except BaseException as exc:  # noqa: BLE001 (handed to the executor thread)
-                self.error = exc
-            with self._cv:
-                self.waits += 1
-                self.state = "done"
-                self._cv.notify_all()
-
-    def stop(self) -> None:
-        """End the thread (the wait set idle)."""
-        with self._cv:
-            self._stop = True
-            self._handle = None
-            self._cv.notify_all()
-        if self._thread is not None:
-            self._thread.join()
-            self._thread = None
-
-
 class CallbackError(FlexlinkError):
     """A node's callback raised: the spin ends; ``node`` names it, ``__cause__`` is the exception."""
 
@@ -244,7 +174,7 @@ class LeanExecutor(Executor):
         self.intra = IntraProcess(self._wake_from_thread, audit=audit) if intra_process else None
         self._dirty = True
         self._ws: _WaitSet | None = None
-        self._waiter = _WaitThread()  # waits while periodic ticks sleep to their deadlines (see _spin_once)
+        self._waiter = WaitThread()  # waits while periodic ticks sleep to their deadlines (see _spin_once)
         self._next_poll = 0.0
         self._next_event_poll = 0.0
         # held while a thread spins: shutdown() from another thread destroys the guard conditions and
