@@ -43,7 +43,6 @@ import sys
 import threading
 import time
 
-import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
@@ -57,6 +56,7 @@ from flexlink.control.laws import TORQUE_LIMIT
 from flexlink.errors import ModelError
 from flexlink.hw.rig import C2_SRV02
 from flexlink.model.arm import ARM_PARAMS, ArmParameters
+from flexlink.model.draws import UnitNormals
 from flexlink.model.plant import Plant
 from flexlink.params import ParamSpec
 from flexlink.ros.convert import (
@@ -107,50 +107,6 @@ STALL_AFTER_S = 2.0  # first "waiting for ..." report; repeated every STALL_REPE
 STALL_REPEAT_S = 5.0
 RETRY_S = 1.0  # re-publication period of state 0 until the loop has closed once
 SENT_KEPT = 256  # realtime: published samples remembered to match late controller/status messages
-
-
-class UnitNormals:
-    """Unit-normal draws of the disturbance (per integrated period) and the noise (per sample), by k.
-
-    With a known number of periods (duration > 0) they are the sequences of flexlink.sim.simulate: all
-    disturbance draws, then all noise draws, from ``default_rng(seed)``, so a node run reproduces the batch
-    run. Without one (duration = 0) they come in blocks of BLOCK from two streams spawned from ``seed``,
-    and only the block of the latest k is kept (k only grows): a run without end must not grow with it.
-    """
-
-    BLOCK = 4096
-
-    def __init__(self, seed: int, steps: int | None) -> None:
-        if steps is not None:
-            rng = np.random.default_rng(seed)
-            self._values = [rng.standard_normal(steps), rng.standard_normal(steps)]
-            self._streams = None
-        else:
-            seeds = np.random.SeedSequence(seed).spawn(2)
-            self._streams = [np.random.default_rng(s) for s in seeds]
-            self._values = [np.empty(0), np.empty(0)]
-        self._block = [-1, -1]  # the block each stream holds (streams only)
-
-    def disturbance(self, k: int) -> float:
-        return self._draw(0, k)
-
-    def noise(self, k: int) -> float:
-        return self._draw(1, k)
-
-    def _draw(self, stream: int, k: int) -> float:
-        if self._streams is None:
-            if k >= len(self._values[stream]):
-                raise IndexError(f"period {k} is beyond the run's duration")
-            return float(self._values[stream][k])
-        block, i = divmod(k, self.BLOCK)
-        if block != self._block[stream]:
-            if block < self._block[stream]:
-                raise IndexError(f"period {k} is before the kept block {self._block[stream]}")
-            gen = self._streams[stream]
-            for _ in range(block - self._block[stream] - 1):  # blocks passed over: drawn and dropped
-                gen.standard_normal(self.BLOCK)
-            self._values[stream], self._block[stream] = gen.standard_normal(self.BLOCK), block
-        return float(self._values[stream][i])
 
 
 class PlantNode(Node):

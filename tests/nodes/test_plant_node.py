@@ -230,7 +230,7 @@ def test_encoder_counts_quantise_the_published_hub_angle_as_the_batch_loop_does(
 
 
 def test_draws_of_a_run_without_end_are_the_streams_in_order_and_only_one_block_is_kept():
-    from flexlink_sim.plant_node import UnitNormals
+    from flexlink.model.draws import UnitNormals
 
     seed, block = 7, UnitNormals.BLOCK
     draws = UnitNormals(seed, None)
