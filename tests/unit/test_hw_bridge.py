@@ -299,3 +299,36 @@ def test_after_close_the_virtual_board_is_closed():
         board.read()
     with pytest.raises(BoardError, match="closed"):
         bridge.step(2 * H)
+
+
+def test_a_virtual_rig_with_its_own_truth_simulates_that_arm_while_the_observer_keeps_the_model(tmp_path):
+    # rehearsing a commissioning: the rig's link 20 % stiffer, a heavier payload, its own friction and
+    # motor constant; the bridge's observer (and the controllers) keep the model the parameters give
+    truth = tmp_path / "rig.yaml"
+    truth.write_text("EI: 1.2\nMc: 0.05\nBeq: 0.006\nC1: 0.12\n")
+    p = validate(CORE_PARAMS, {"virtual_process": False, "virtual_truth": str(truth)})
+    bridge = make_bridge(p)
+    board = bridge.board
+    assert (board.arm.EI, board.arm.Mc) == (1.2, 0.05) and board.arm.L == FLEXGAGE.L
+    assert board._motor == (0.12 * p["amp_gain"], p["C2"] + 0.006)
+    model = make_bridge(validate(CORE_PARAMS, {"virtual_process": False})).observer  # no truth: the model's
+    assert np.array_equal(bridge.observer.Ad, model.Ad) and np.array_equal(bridge.observer.L, model.L)
+    remote = make_bridge(validate(CORE_PARAMS, {"virtual_truth": str(truth)})).board  # its own process too
+    assert remote.config["arm"].EI == 1.2 and remote.config["Beq"] == 0.006
+
+
+@pytest.mark.parametrize("text, says", [
+    ("EI: 1.2\nlength: 1\n", "unknown length (known: I_M, L,"),
+    ("EI: fast\n", "EI must be a finite number, got 'fast'"),
+    ("modes: 1.5\n", "modes must be a finite number"),
+    ("- EI\n", "must map parameter names to values"),
+    ("EI: -1\n", "EI"),  # the arm's own rule, named with the file
+])
+def test_a_virtual_truth_that_cannot_be_used_is_refused_with_the_reason(tmp_path, text, says):
+    truth = tmp_path / "rig.yaml"
+    truth.write_text(text)
+    with pytest.raises(ParameterError, match="virtual_truth") as err:
+        make_bridge(validate(CORE_PARAMS, {"virtual_process": False, "virtual_truth": str(truth)}))
+    assert says in str(err.value)
+    with pytest.raises(ParameterError, match="cannot read"):
+        make_bridge(validate(CORE_PARAMS, {"virtual_truth": str(tmp_path / "missing.yaml")}))

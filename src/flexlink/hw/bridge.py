@@ -19,6 +19,7 @@ import math
 import threading
 import time
 from dataclasses import dataclass, replace
+from pathlib import Path
 
 from flexlink.errors import ParameterError
 from flexlink.hw.board import Board, BoardSample
@@ -29,6 +30,8 @@ from flexlink.model.arm import ARM_PARAMS, ArmModel, ArmParameters
 from flexlink.params import ParamSpec
 from flexlink.rt import Durations
 
+# what a virtual rig's own physics may say (virtual_truth): the arm, and the motor and gauge of the board
+TRUTH_NAMES = (*(s.name for s in ARM_PARAMS), "Beq", "C1", "C2", "amp_gain", "gauge_m_per_volt")
 BOARD_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec(
         "board",
@@ -74,13 +77,20 @@ VIRTUAL_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("virtual_motor_sign", 1, "virtual rig: motor wiring, +1 or -1", low=-1, high=1),
     ParamSpec("seed", 0, "virtual rig: seed of the gauge noise", low=0),
     ParamSpec(
+        "virtual_truth",
+        "",
+        "virtual rig: a YAML file of the true rig's physics, where it differs from the model the observer "
+        "and the controllers use (NAME: VALUE of " + ", ".join(TRUTH_NAMES) + "), to rehearse a "
+        "commissioning; empty: the rig is the model",
+    ),
+    ParamSpec(
         "virtual_process",
         True,
         "virtual rig: the board in a process of its own, as a card is outside the bridge's process (a "
         "killed bridge leaves the board watchdog to put 0 V); false: in the bridge's loop thread",
     ),
 )
-#: the arm of the observer model (and of the virtual rig), defaults for the FLEXGAGE on an SRV02
+#: the arm of the observer model (and of the virtual rig but where virtual_truth differs), FLEXGAGE defaults
 RIG_ARM_PARAMS: tuple[ParamSpec, ...] = tuple(
     replace(s, default=getattr(FLEXGAGE, s.name)) for s in ARM_PARAMS
 )
@@ -124,19 +134,24 @@ def make_board(p: dict) -> Board:
     for name in ("virtual_encoder_sign", "virtual_motor_sign"):
         if p[name] not in (1, -1):
             raise ParameterError(f"{name}: must be +1 or -1, got {p[name]!r}")
+    truth = {**p, **virtual_truth(p["virtual_truth"])}  # the rig's own physics, the model's where unsaid
+    try:
+        arm = arm_parameters(truth)
+    except ParameterError as exc:
+        raise ParameterError(f"virtual_truth: {p['virtual_truth']!r}: {exc}") from None
     config = dict(
-        arm=arm_parameters(p),
+        arm=arm,
         period=p["h"],
         counts_per_rev=p["counts_per_rev"],
         encoder_sign=p["virtual_encoder_sign"],
         motor_sign=p["virtual_motor_sign"],
-        gauge_m_per_volt=p["gauge_m_per_volt"],
+        gauge_m_per_volt=truth["gauge_m_per_volt"],
         gauge_offset=p["virtual_gauge_offset"],
         gauge_noise=p["virtual_gauge_noise"],
-        C1=p["C1"],
-        C2=p["C2"],
-        Beq=p["Beq"],
-        amp_gain=p["amp_gain"],
+        C1=truth["C1"],
+        C2=truth["C2"],
+        Beq=truth["Beq"],
+        amp_gain=truth["amp_gain"],
         watchdog=p["board_watchdog"],
         seed=p["seed"],
     )
@@ -147,6 +162,30 @@ def make_board(p: dict) -> Board:
     from flexlink.hw.virtual import VirtualBoard
 
     return VirtualBoard(**config)
+
+
+def virtual_truth(path: str) -> dict[str, float]:
+    """The virtual rig's physics where it differs from the model: the YAML mapping of ``path`` (names of
+    TRUTH_NAMES, finite numbers; ``modes`` a whole number), checked by the arm's own rules; {} for ""."""
+    if not path:
+        return {}
+    import yaml
+
+    try:
+        values = yaml.safe_load(Path(path).read_text())
+    except (OSError, yaml.YAMLError) as exc:
+        raise ParameterError(f"virtual_truth: cannot read {path!r}: {exc}") from None
+    if not isinstance(values, dict) or not values:
+        raise ParameterError(f"virtual_truth: {path!r} must map parameter names to values, e.g. 'EI: 1.2'")
+    unknown = sorted(set(values) - set(TRUTH_NAMES))
+    if unknown:
+        raise ParameterError(f"virtual_truth: {path!r}: unknown {', '.join(map(str, unknown))} (known: "
+                             f"{', '.join(TRUTH_NAMES)})")
+    for name, value in values.items():
+        if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value) \
+                or (name == "modes" and not isinstance(value, int)):
+            raise ParameterError(f"virtual_truth: {path!r}: {name} must be a finite number, got {value!r}")
+    return values
 
 
 def arm_parameters(p: dict) -> ArmParameters:
