@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from flexlink.errors import ParameterError
+from flexlink.provenance import calibration_s
 from flexlink.reproduce.claims import Verdict, paper_contradictions, verdicts
 from flexlink.reproduce.paper import PAPER, TABLE_OF, TABLE_SCALE, WHAT
 from flexlink.reproduce.runs import GraphRun, Run, fig12, lockstep_check, plan, run_all
@@ -26,6 +27,7 @@ class Reproduction:
     runs: dict[Run, dict[str, Any]]
     graph: list[GraphRun]
     seconds: float
+    calibrations: tuple[float, float] | None = None  # the machine's speed before and after (provenance)
 
     def tables(self) -> list[tuple[str, list[str], list[list[str]]]]:
         out = []
@@ -154,6 +156,7 @@ def reproduce(
     jobs = jobs or os.cpu_count() or 1
     if jobs < 1:
         raise ParameterError(f"--jobs: must be >= 1, got {jobs}")
+    before = calibration_s()
     start = time.monotonic()
     runs = plan(what)
 
@@ -173,6 +176,6 @@ def reproduce(
         if progress:
             progress("Fig. 12 on the virtual rig (two realtime runs)")
         graph_runs += fig12()
-    return Reproduction(what, results, graph_runs, time.monotonic() - start)
+    return Reproduction(what, results, graph_runs, time.monotonic() - start, (before, calibration_s()))
 
 
