@@ -231,3 +231,28 @@ def test_bag_play_with_the_live_view_serves_the_recorded_arm(ros_env):
         q = recorded[e.timestamp.seconds * 10**9 + e.timestamp.nanos]  # drawn at a recorded sample
         tip = scene.beam(q[0], np.array(q[1:]), 20.0)[-1]
         assert (e.lines[0].points[-1].x, e.lines[0].points[-1].y) == pytest.approx((tip[0], tip[1]), abs=1e-9)
+
+
+def test_play_paces_on_the_recording_or_with_stamps_on_the_samples_own_time():
+    # the reference bag: 3 s of a lockstep run that took 13.3 s of wall time to record
+    from flexlink.ros.player import STATE_TYPE, schedule
+
+    reader = open_reader(REFERENCE)
+    try:
+        states = {c.id for c in reader.connections if c.msgtype == STATE_TYPE}
+        by_log = list(schedule(reader.messages(), None))
+        by_stamps = list(schedule(reader.messages(), states))
+    finally:
+        reader.close()
+    log_span = by_log[-1][1] - by_log[0][1]
+    assert by_log[-1][3] == log_span and log_span > 10e9  # the recording's pace
+    # with stamps: the states' own time (3 s of simulated time), every other message at its state's
+    state_times = [at for conn, _, _, at in by_stamps if conn.id in states]
+    assert state_times[0] == 0 and state_times[-1] == by_stamps[-1][3] == 3_000_000_000
+    assert all(b - a in (0, 1_000_000) for a, b in zip(state_times, state_times[1:], strict=False))
+    assert [m[:3] for m in by_stamps] == [m[:3] for m in by_log]  # the same messages, in the same order
+
+
+def test_play_with_stamps_needs_the_states(ros_env):
+    done = flexlink("bag", "play", str(REFERENCE), "--stamps", "--topics", "/reference", env=ros_env)
+    assert done.returncode == 2 and "--stamps paces on the states' stamps" in done.stderr, done.stderr

@@ -175,7 +175,7 @@ def cmd_bag(args: argparse.Namespace) -> int:
     view = _start_view(args, subscribe=False, topics=_bag_topics(args.bag)) if args.view else None
     try:
         return play(args.bag, rate=args.rate, topics=args.topics, start=args.start, loop=args.loop,
-                    clock=args.clock, view=view)
+                    clock=args.clock, view=view, stamps=args.stamps)
     finally:
         if view is not None:
             _stop_view(view)
@@ -401,6 +401,9 @@ def add_bag(sub: Any) -> None:
     q.add_argument("--start", type=ge0, default=0.0, help="skip the first S seconds")
     q.add_argument("--loop", action="store_true", help="play again from the start until Ctrl-C")
     q.add_argument("--clock", action="store_true", help="publish /clock from the bag's time")
+    q.add_argument("--stamps", action="store_true",
+                   help="pace on the states' stamps (the samples' own time: a lockstep run in simulated "
+                        "time), not on the recording's")
     _view_options(q, flag=True)
     p.set_defaults(func=cmd_bag)
 

@@ -2,14 +2,18 @@
 
 Messages go out as the CDR bytes that were recorded (no deserialization), on publishers with each topic's
 recorded QoS where the bag has one (reliable, volatile otherwise). Pacing follows the bag's receive
-timestamps divided by ``rate`` on a steady clock; ``--clock`` publishes the bag time on /clock before each
-message so nodes with use_sim_time follow the replay.
+timestamps divided by ``rate`` on a steady clock, or with ``stamps`` on the samples' own time: the header
+stamps of the states (sensor_msgs/JointState), every other message going out with the newest state before
+it (a lockstep run recorded at 3x real time replays its 10 s of simulated time in 10 s, not 3.6);
+``--clock`` publishes the bag time on /clock before each message so nodes with use_sim_time follow the
+replay.
 """
 
 from __future__ import annotations
 
 import sys
 import time
+from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -20,6 +24,7 @@ from rosgraph_msgs.msg import Clock
 from flexlink.bag import open_reader
 from flexlink.errors import ParameterError
 from flexlink.progress import StatusLine, eta_text
+from flexlink.ros.convert import raw_stamp_ns
 from flexlink.ros.qos import CLOCK_QOS, reliable
 from flexlink.ros.recorder import message_class
 
@@ -27,6 +32,7 @@ if TYPE_CHECKING:
     from flexlink.ros.view import LiveView
 
 PLAY_QOS = reliable(1000)
+STATE_TYPE = "sensor_msgs/msg/JointState"  # the samples whose stamps --stamps paces on
 STATUS_EVERY = 500  # messages between redraws of the terminal's status line
 MATCH_TIMEOUT = 5.0  # s to wait for subscribers before the first message (a recorder starting up)
 
@@ -39,9 +45,10 @@ def play(
     loop: bool = False,
     clock: bool = False,
     view: LiveView | None = None,
+    stamps: bool = False,
 ) -> int:
     """Play ``bag``; returns an exit code (0 done, 130 interrupted). ``view`` (a LiveView that does not
-    subscribe) is handed every message as it goes out."""
+    subscribe) is handed every message as it goes out; ``stamps`` paces on the states' stamps."""
     if not rate > 0:
         raise ParameterError(f"--rate must be > 0, got {rate!r}")
     if not start >= 0:
@@ -58,6 +65,10 @@ def play(
                 f"{bag}: no topic(s) {', '.join(missing)} in the bag "
                 f"(has {', '.join(sorted(c.topic for c in reader.connections))})"
             )
+        states = {c.id for c in connections if c.msgtype == STATE_TYPE}
+        if stamps and not states:
+            raise ParameterError(f"{bag}: --stamps paces on the states' stamps, and no {STATE_TYPE} topic is "
+                                 "played")
         publishers = {
             c.id: node.create_publisher(message_class(c.msgtype), c.topic, PLAY_QOS) for c in connections
         }
@@ -71,13 +82,14 @@ def play(
         sent, began = 0, time.monotonic()
         while True:
             origin = None
-            for conn, stamp, data in reader.messages(connections=connections, start=first):
+            messages = reader.messages(connections=connections, start=first)
+            for conn, stamp, data, offset in schedule(messages, states if stamps else None):
                 if origin is None:
-                    origin = (stamp, time.monotonic())
+                    origin = time.monotonic()
                 elif status.active and sent % STATUS_EVERY == 0:
                     status.show(f"bag time {eta_text((stamp - first) * 1e-9, span, rate)}")
                 sent += 1
-                delay = origin[1] + (stamp - origin[0]) * 1e-9 / rate - time.monotonic()
+                delay = origin + offset * 1e-9 / rate - time.monotonic()
                 if delay > 0:
                     time.sleep(delay)  # pacing to the recorded spacing, not synchronisation
                 if clock_pub is not None:
@@ -99,6 +111,24 @@ def play(
         reader.close()
         node.destroy_node()
         rclpy.try_shutdown()
+
+
+def schedule(messages: Iterable[tuple], states: set[int] | None) -> Iterator[tuple]:
+    """(connection, log stamp, data, when [ns from the first]) of each of a reader's ``messages``: when by
+    the log stamps, or, with ``states`` (the ids of the connections whose stamps pace), by the newest state's
+    header stamp (a message before the first state goes at once)."""
+    origin = None
+    paced = None
+    for conn, stamp, data in messages:
+        if states is None:
+            at = stamp
+        else:
+            if conn.id in states:
+                paced = raw_stamp_ns(data)
+            at = paced
+        if origin is None and at is not None:
+            origin = at
+        yield conn, stamp, data, 0 if at is None or origin is None else at - origin
 
 
 def _wait_for_subscribers(node: Node, publishers: object) -> None:
