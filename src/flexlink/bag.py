@@ -2,8 +2,8 @@
 
 Bags are rosbag2 version 9 with MCAP storage (profile ``ros2``, ``ros2msg`` schemas, ``cdr`` messages),
 written by the rosbags library from serialized CDR bytes; no bag format code lives here. The recorder
-(:mod:`flexlink.ros.recorder`) and synthetic-bag writers (benchmarks, tests) share :class:`BagWriter`, and
-the analysis reads with :func:`open_reader`. ROS-free: rclpy is not imported.
+(:mod:`flexlink.ros.tools.recorder`) and synthetic-bag writers (benchmarks, tests) share :class:`BagWriter`,
+and the analysis reads with :func:`open_reader`. ROS-free: rclpy is not imported.
 """
 
 from __future__ import annotations

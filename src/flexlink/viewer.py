@@ -1,4 +1,4 @@
-"""The Foxglove scene of the arm (foxglove-sdk 0.30: only this module and flexlink.ros.view import it).
+"""The Foxglove scene of the arm (foxglove-sdk 0.30: only this module and flexlink.ros.tools.view import it).
 
 A ``foxglove.SceneUpdate`` on :data:`SCENE_TOPIC` with one entity, ``arm``, in frame ``world`` (z up, the
 hub at the origin, the link turning in the x-y plane): the hub (a cylinder), the beam (a line strip through

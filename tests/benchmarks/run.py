@@ -354,17 +354,17 @@ def bench_view(seconds: float = 30.0, pairs: int = 2) -> None:
 
 
 def bench_topic_hz(seconds: float = 40.0, window_s: float = 20.0) -> None:
-    """`flexlink topic hz /joint_states` (its code, flexlink.ros.introspect.topic_rate, in a thread here)
-    over ``window_s`` in the middle of a recorded realtime run, against the plant's own count of the same
-    window: the recorded joint_states stamped from the first to the last message hz received (the bag holds
-    every sample the plant says it published, checked), and the rate those stamps give."""
+    """`flexlink topic hz /joint_states` (its code, flexlink.ros.tools.introspect.topic_rate, in a thread
+    here) over ``window_s`` in the middle of a recorded realtime run, against the plant's own count of the
+    same window: the recorded joint_states stamped from the first to the last message hz received (the bag
+    holds every sample the plant says it published, checked), and the rate those stamps give."""
     import io
     import tempfile
     import threading
 
     from flexlink.bag import open_reader
     from flexlink.ros.convert import raw_stamp_ns
-    from flexlink.ros.introspect import topic_rate
+    from flexlink.ros.tools.introspect import topic_rate
 
     with tempfile.TemporaryDirectory() as tmp:
         bag = Path(tmp) / "hz"
@@ -442,7 +442,7 @@ def _two_process_rig(tmp: Path) -> Path:
     thread, the three control nodes in a container; every parameter else the shipped graph's."""
     import yaml
 
-    from flexlink.ros.launcher import resolve_graph
+    from flexlink.ros.tools.launcher import resolve_graph
 
     graph = yaml.safe_load(resolve_graph("virtual_robust_adrc").read_text())
     for node in graph["nodes"]:

@@ -1011,7 +1011,7 @@ def lockstep_graph_waiting_for_one_more(tmp: Path) -> Path:
     otherwise be over before a new participant is discovered."""
     import yaml
 
-    from flexlink.ros.launcher import resolve_graph
+    from flexlink.ros.tools.launcher import resolve_graph
 
     graph = yaml.safe_load(resolve_graph("sim_robust_adrc").read_text())
     graph["parameters"]["plant"]["ros__parameters"]["min_subscribers"] += 1
@@ -1308,7 +1308,7 @@ def _bad_argv() -> Outcome:
 def _bad_params() -> Outcome:
     import yaml
 
-    from flexlink.ros.launcher import resolve_graph
+    from flexlink.ros.tools.launcher import resolve_graph
 
     results = []
     with domain() as env, tempfile.TemporaryDirectory() as tmp:

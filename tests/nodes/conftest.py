@@ -177,7 +177,7 @@ class Ros:
 
     def _call(self, call: Callable[[], Any]) -> Any:
         """Send ``call()``'s request, again every 2 s unanswered: a server that has not yet discovered the
-        helper's response reader drops the answer (flexlink.ros.param_client does the same)."""
+        helper's response reader drops the answer (flexlink.ros.tools.param_client does the same)."""
         futures = [call()]
 
         def answered() -> bool:

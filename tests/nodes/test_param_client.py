@@ -1,4 +1,4 @@
-"""`flexlink param`'s client (flexlink.ros.param_client): an unanswered request is asked again.
+"""`flexlink param`'s client (flexlink.ros.tools.param_client): an unanswered request is asked again.
 
 A new client can see a node's parameter services before the node has discovered the client's response
 reader; the node's rmw then drops the answer (CI lost a `flexlink param list` that way, 30 s without an
@@ -18,7 +18,7 @@ from rcl_interfaces.srv import (
 )
 from rclpy.node import Node
 
-from flexlink.ros.param_client import RESEND_S, ParamClient, ParamError
+from flexlink.ros.tools.param_client import RESEND_S, ParamClient, ParamError
 
 
 class DropsFirst:

@@ -1,5 +1,5 @@
-"""The live view (flexlink.ros.view) next to an in-process plant: it draws the plant's arm, asked from the
-plant's parameter service, and refuses bad options before serving anything."""
+"""The live view (flexlink.ros.tools.view) next to an in-process plant: it draws the plant's arm, asked from
+the plant's parameter service, and refuses bad options before serving anything."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ from foxglove_client import Client
 
 from flexlink.errors import ParameterError
 from flexlink.model import TABLE_I
-from flexlink.ros.view import LiveView
+from flexlink.ros.tools.view import LiveView
 from flexlink.viewer import SCENE_TOPIC
 from flexlink_sim.plant_node import PlantNode
 

@@ -86,9 +86,9 @@ def test_a_bag_from_the_tap_decodes_to_the_bag_over_dds_of_the_same_run(ros_env,
     same lockstep run subscribes to them over DDS (the plant counts both among its joint_states subscribers
     and the second among its /clock ones, so each hears every sample): both bags hold the same messages."""
     from flexlink.bag import SYSTEM_TOPICS, plant_topics
-    from flexlink.ros.launcher import Launch, load_graph
-    from flexlink.ros.recorder import Recorder, message_class
     from flexlink.ros.tap import RECORDED_ROLES, tapped_topics
+    from flexlink.ros.tools.launcher import Launch, load_graph
+    from flexlink.ros.tools.recorder import Recorder, message_class
     from flexlink.tap import TAP_ENV, create
 
     for name in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE"):
@@ -235,7 +235,7 @@ def test_bag_play_with_the_live_view_serves_the_recorded_arm(ros_env):
 
 def test_play_paces_on_the_recording_or_with_stamps_on_the_samples_own_time():
     # the reference bag: 3 s of a lockstep run that took 13.3 s of wall time to record
-    from flexlink.ros.player import STATE_TYPE, schedule
+    from flexlink.ros.tools.player import STATE_TYPE, schedule
 
     reader = open_reader(REFERENCE)
     try:

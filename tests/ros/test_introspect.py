@@ -19,7 +19,7 @@ from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 
 from flexlink.model import TABLE_I
-from flexlink.ros.introspect import Interval, fill, message_type, to_yaml
+from flexlink.ros.tools.introspect import Interval, fill, message_type, to_yaml
 from flexlink.scene import ArmScene
 from flexlink.viewer import SCENE_TOPIC
 

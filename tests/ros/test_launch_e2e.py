@@ -20,7 +20,7 @@ import pytest
 import yaml
 from harness import Proc, flexlink, flexlink_path, processes_on_domain
 
-from flexlink.ros.launcher import resolve_graph
+from flexlink.ros.tools.launcher import resolve_graph
 from flexlink.sim import run as batch_run
 
 

@@ -9,7 +9,7 @@ import pytest
 import yaml
 
 from flexlink.errors import ParameterError
-from flexlink.ros.launcher import (
+from flexlink.ros.tools.launcher import (
     Graph,
     Launch,
     LaunchError,

@@ -16,9 +16,9 @@ from rclpy.node import Node
 from rclpy.serialization import serialize_message
 
 from flexlink.bag import GRAPH_TOPICS
-from flexlink.ros.monitor import RunMonitor
 from flexlink.ros.qos import CONTROL_QOS
-from flexlink.ros.recorder import GATED, Recorder, message_class
+from flexlink.ros.tools.monitor import RunMonitor
+from flexlink.ros.tools.recorder import GATED, Recorder, message_class
 
 # a node that, once a subscriber is matched and the file argv[1] exists, publishes BURST large joint
 # states at once and finishes through run_node (which must flush them before the process exits)
@@ -157,7 +157,7 @@ def test_the_loss_report_counts_against_every_sample_seen_so_a_lost_joint_state_
 
 def test_the_loss_count_holds_a_bounded_window_of_stamps_on_a_long_run(probe, tmp_path):
     # a 30-minute soak grew the recorder by 690 MB keeping every stamp: counts exact, the window bounded
-    from flexlink.ros.recorder import STAMP_WINDOW_MAX
+    from flexlink.ros.tools.recorder import STAMP_WINDOW_MAX
 
     recorder = Recorder(tmp_path / "bag", {t: GRAPH_TOPICS[t] for t in ("joint_states", "reference")})
     try:

@@ -21,7 +21,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 
 from flexlink.bag import open_reader
-from flexlink.ros.launcher import resolve_graph
+from flexlink.ros.tools.launcher import resolve_graph
 from flexlink_hw.bridge_node import BRIDGE_PARAMS
 from flexlink_msgs.msg import BridgeStatus, Reference
 

@@ -31,13 +31,14 @@ def remote():
 def test_the_remote_board_gives_the_virtual_boards_samples_by_index(remote):
     # at 0 V the rig stays at rest: what a sample holds is the seeded gauge noise of its period, so the
     # samples of the two boards agree exactly where their indices do, whatever a late read skipped
-    reference = VirtualBoard(**CONFIG, paced=False)
-    reference.start()
-    expected = [reference.read() for _ in range(400)]
     remote.write(0.0)
     seen = []
     while not seen or seen[-1].t < 300e-3:
         seen.append(remote.read())
+    # the reference as far as the last read reached (a read late on a busy machine jumps to the newest)
+    reference = VirtualBoard(**CONFIG, paced=False)
+    reference.start()
+    expected = [reference.read() for _ in range(round(seen[-1].t / 1e-3))]
     for s in seen:
         same = expected[round(s.t / 1e-3) - 1]
         assert (s.encoder_counts, s.gauge_volts) == (same.encoder_counts, same.gauge_volts)

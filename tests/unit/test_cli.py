@@ -121,7 +121,7 @@ def test_the_cli_loads_no_arm_model_until_a_command_needs_it():
 def test_a_recording_s_summary_says_what_missing_means_in_its_mode(capsys, mode, says):
     from flexlink.cli.graph import _close_recording
 
-    class Recorder:  # what _close_recording reads of flexlink.ros.recorder.Recorder
+    class Recorder:  # what _close_recording reads of flexlink.ros.tools.recorder.Recorder
         path = "bags/x"
 
         def settle(self) -> None: ...

@@ -13,13 +13,13 @@ from typing import Any
 from flexlink.cli.args import ge0, gt0, jsonable, port
 from flexlink.errors import ParameterError
 from flexlink.progress import StatusLine, Ticker, eta_text
-from flexlink.ros.launcher import LAYOUTS
+from flexlink.ros.tools.launcher import LAYOUTS
 
 PROGRESS_TOPIC = "/joint_states"  # the tapped stream a lockstep launch's progress line reads
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from flexlink.ros.launcher import resolve_executable
+    from flexlink.ros.tools.launcher import resolve_executable
 
     path = resolve_executable(args.package, args.executable)
     os.execv(path, [str(path), *args.args])  # replaces this process, as ros2 run does
@@ -27,7 +27,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def cmd_launch(args: argparse.Namespace) -> int:
-    from flexlink.ros.launcher import Launch, load_graph
+    from flexlink.ros.tools.launcher import Launch, load_graph
 
     # SIGINT and SIGTERM (a supervisor, `kill`) stop the nodes and close the bag alike (main's handlers)
     graph = load_graph(args.graph)
@@ -54,12 +54,12 @@ def cmd_launch(args: argparse.Namespace) -> int:
         tap = create(tapped)
         env[TAP_ENV] = str(tap)
     if args.metrics:
-        from flexlink.ros.monitor import RunMonitor
+        from flexlink.ros.tools.monitor import RunMonitor
 
         monitor = RunMonitor()  # subscribes before the nodes start, so the plant sees it when it waits
     if args.record is not None:
         from flexlink.bag import SYSTEM_TOPICS
-        from flexlink.ros.recorder import Recorder
+        from flexlink.ros.tools.recorder import Recorder
 
         topics = {**plant_topics(simulated), **SYSTEM_TOPICS}
         recorder = Recorder(args.record, topics, compress=args.compress, gate=True, tap=tap)
@@ -170,7 +170,7 @@ def cmd_bag(args: argparse.Namespace) -> int:
         return _bag_info(args.bag, args.recover)
     if args.action == "record":
         return _bag_record(args)
-    from flexlink.ros.player import play
+    from flexlink.ros.tools.player import play
 
     view = _start_view(args, subscribe=False, topics=_bag_topics(args.bag)) if args.view else None
     try:
@@ -208,7 +208,7 @@ def _view_options(parser: argparse.ArgumentParser, flag: bool) -> None:
 def _start_view(args: argparse.Namespace, subscribe: bool, topics: dict[str, str] | None = None,
                 plant: str = "plant", namespace: str = "", tap: str | None = None) -> Any:
     from flexlink.bag import GRAPH_TOPICS, SYSTEM_TOPICS
-    from flexlink.ros.view import LiveView
+    from flexlink.ros.tools.view import LiveView
 
     view = LiveView(topics if topics is not None else {**GRAPH_TOPICS, **SYSTEM_TOPICS}, host=args.view_host,
                     port=args.view_port, magnification=args.magnification, namespace=namespace, plant=plant,
@@ -235,7 +235,7 @@ def _yield_cpu(nice: int) -> None:
 
 
 def cmd_view(args: argparse.Namespace) -> int:
-    from flexlink.ros.view import VIEW_NICE
+    from flexlink.ros.tools.view import VIEW_NICE
     from flexlink.tap import TAP_ENV
 
     _yield_cpu(VIEW_NICE)  # forwarding is for eyes: the loop's processes come first when the CPU is short
@@ -314,7 +314,7 @@ def _bag_record(args: argparse.Namespace) -> int:
     import threading
 
     from flexlink.bag import GRAPH_TOPICS, SYSTEM_TOPICS
-    from flexlink.ros.recorder import Recorder
+    from flexlink.ros.tools.recorder import Recorder
 
     known = {**GRAPH_TOPICS, **SYSTEM_TOPICS}
     if args.all:

@@ -11,7 +11,7 @@ from flexlink.errors import ParameterError
 
 
 def cmd_param(args: argparse.Namespace) -> int:
-    from flexlink.ros import param_client
+    from flexlink.ros.tools import param_client
 
     if args.action in ("get", "set", "describe") and args.name is None:
         raise ParameterError(f"param {args.action}: needs a parameter NAME")
@@ -23,7 +23,7 @@ def cmd_param(args: argparse.Namespace) -> int:
 
 
 def cmd_topic(args: argparse.Namespace) -> int:
-    from flexlink.ros import introspect as ti
+    from flexlink.ros.tools import introspect as ti
 
     out, spin = sys.stdout, args.spin_time
     if args.action == "list":
@@ -42,7 +42,7 @@ def cmd_topic(args: argparse.Namespace) -> int:
 
 
 def cmd_node(args: argparse.Namespace) -> int:
-    from flexlink.ros import introspect as ti
+    from flexlink.ros.tools import introspect as ti
 
     if args.action == "list":
         return ti.node_list(sys.stdout, args.spin_time)
@@ -50,7 +50,7 @@ def cmd_node(args: argparse.Namespace) -> int:
 
 
 def cmd_bridge(args: argparse.Namespace) -> int:
-    from flexlink.ros import bridge_client
+    from flexlink.ros.tools import bridge_client
 
     return bridge_client.call(args.action, args.bridge, args.timeout, sys.stdout)
 

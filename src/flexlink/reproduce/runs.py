@@ -252,7 +252,7 @@ def _bag_series(bag: Path) -> dict[str, list[float]]:
 
 
 def _installed_graph(name: str) -> Path:
-    from flexlink.ros.launcher import resolve_graph  # the launcher module imports no rclpy
+    from flexlink.ros.tools.launcher import resolve_graph  # the launcher module imports no rclpy
 
     return resolve_graph(name)
 

@@ -1,16 +1,16 @@
 """Composition: several flexlink nodes in one process on one executor, as a ROS 2 component container.
 
-``python -m flexlink.ros.container [--thread-priority=N] [--cpu-affinity=CPUS] [--lock-memory]
-PKG/EXE:NAME ... [--ros-args ...]`` runs the node class that package PKG
-registers for executable EXE (entry point group ``flexlink.components`` of the package's distribution,
-beside its ``console_scripts``) under the name NAME. The ``--ros-args`` apply to every node (a params file
-keyed by node name gives each its own parameters; ``-r __ns:=`` namespaces them all); each node gets its
-own ``__node`` remap. One process means one DDS participant and one executor: a sample from one node to
-another in the container costs no process switch (issue 8: 3x the lockstep throughput of one process per
-node, measured with trivial nodes). A node whose callback raises ends the container with exit 1, the
-traceback and ``node 'NAME' failed ...``, which the launcher reports (flexlink.ros.launcher). The options
-apply flexlink.rt's settings to the executor thread once the nodes exist (so the middleware's threads, made
-with the nodes, keep normal scheduling); a graph file gives them under ``containers:``.
+``python -m flexlink.ros.container [--thread-priority=N] [--cpu-affinity=CPUS] [--lock-memory] PKG/EXE:NAME
+... [--ros-args ...]`` runs the node class that package PKG registers for executable EXE (entry point group
+``flexlink.components`` of the package's distribution, beside its ``console_scripts``) under the name NAME.
+The ``--ros-args`` apply to every node (a params file keyed by node name gives each its own parameters; ``-r
+__ns:=`` namespaces them all); each node gets its own ``__node`` remap. One process means one DDS participant
+and one executor: a sample from one node to another in the container costs no process switch (issue 8: 3x the
+lockstep throughput of one process per node, measured with trivial nodes). A node whose callback raises ends
+the container with exit 1, the traceback and ``node 'NAME' failed ...``, which the launcher reports
+(flexlink.ros.tools.launcher). The options apply flexlink.rt's settings to the executor thread once the nodes
+exist (so the middleware's threads, made with the nodes, keep normal scheduling); a graph file gives them
+under ``containers:``.
 """
 
 from __future__ import annotations

@@ -44,7 +44,7 @@ NUMERIC = frozenset({"boolean", "octet", "char", "byte", "int8", "uint8", "int16
 def tapped_topics(topics: dict[str, str], roles: Sequence[str] = TAPPED_ROLES) -> dict[str, str]:
     """Those of ``topics`` ({name: type}) whose graph role is one of ``roles``, by their names in the root
     namespace (a launch's), as its publishers resolve them."""
-    from flexlink.ros.recorder import graph_role  # (not in the node processes, which only attach)
+    from flexlink.ros.tools.recorder import graph_role  # (not in the node processes, which only attach)
 
     return {name if name.startswith("/") else f"/{name}": t for name, t in topics.items()
             if graph_role(name) in roles}
@@ -258,7 +258,7 @@ class TapReader:
         """``topic``'s message of ``record``, as rclpy's class."""
         from rclpy.serialization import deserialize_message
 
-        from flexlink.ros.introspect import message_type
+        from flexlink.ros.tools.introspect import message_type
 
         return deserialize_message(self.cdrs(topic, [record])[0],
                                    message_type(self.tap.streams[topic].msgtype))

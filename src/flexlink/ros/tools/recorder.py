@@ -43,9 +43,9 @@ from rclpy.subscription import Subscription
 from rosbags.rosbag2.metadata import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 
 from flexlink.bag import BagWriter, Topic
-from flexlink.ros.drain import wait_until_quiet
-from flexlink.ros.observer import ObserverNode
 from flexlink.ros.qos import CLOCK_QOS, CONTROL_QOS, reliable
+from flexlink.ros.tools.drain import wait_until_quiet
+from flexlink.ros.tools.observer import ObserverNode
 
 if TYPE_CHECKING:
     from flexlink.ros.tap import TapReader
@@ -108,7 +108,7 @@ STAMP_WINDOW_MAX = 20_000  # held stamps before a sweep: 10 s of a 1 kHz graph, 
 class Recorder(ObserverNode):
     """Records ``topics`` ({name: type}, relative names resolve in ``namespace``) until :meth:`close`.
 
-    An observer node (see flexlink.ros.observer), so it can record a graph started elsewhere. With
+    An observer node (see flexlink.ros.tools.observer), so it can record a graph started elsewhere. With
     ``gate`` (a launch whose plant counts this recorder among its ``min_subscribers``) joint_states is
     subscribed last, once each of the control side's topics (GATED) and /clock, if recorded, has a
     publisher matched, so that time starts only when the recorder hears them. /clock is a writer of its

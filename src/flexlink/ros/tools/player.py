@@ -26,10 +26,10 @@ from flexlink.errors import ParameterError
 from flexlink.progress import StatusLine, eta_text
 from flexlink.ros.convert import raw_stamp_ns
 from flexlink.ros.qos import CLOCK_QOS, reliable
-from flexlink.ros.recorder import message_class
+from flexlink.ros.tools.recorder import message_class
 
 if TYPE_CHECKING:
-    from flexlink.ros.view import LiveView
+    from flexlink.ros.tools.view import LiveView
 
 PLAY_QOS = reliable(1000)
 STATE_TYPE = "sensor_msgs/msg/JointState"  # the samples whose stamps --stamps paces on

@@ -13,9 +13,9 @@ import numpy as np
 from sensor_msgs.msg import JointState
 
 from flexlink import metrics
-from flexlink.ros.drain import wait_until_quiet
-from flexlink.ros.observer import ObserverNode
 from flexlink.ros.qos import reliable
+from flexlink.ros.tools.drain import wait_until_quiet
+from flexlink.ros.tools.observer import ObserverNode
 from flexlink_msgs.msg import Reference
 
 # keep_last deep enough for a lockstep burst: a lagging monitor must not lose samples
@@ -27,7 +27,7 @@ def _stamp(msg: Any) -> int:
 
 
 class RunMonitor(ObserverNode):
-    """An observer node (see flexlink.ros.observer); ``table()`` gives the metrics of what arrived."""
+    """An observer node (see flexlink.ros.tools.observer); ``table()`` gives the metrics of what arrived."""
 
     def __init__(self, namespace: str = "") -> None:
         super().__init__("flexlink_monitor", namespace)

@@ -12,10 +12,10 @@ The arm's geometry (L, rc and the mode shapes, which depend on the payload) is t
 the plant's get_parameters service once a second until it answers (a launch starts the view before the
 plant), then follows /parameter_events. Until then, and for a bag, Table I.
 
-The view is an observer (flexlink.ros.observer): a node on its own context and spin thread. It subscribes
-to a ROS topic only while a Foxglove client subscribes to its channel (joint_states and reference while
-one watches the scene), as Foxglove's ROS bridge does: with no client it costs the graph nothing, with one
-a callback and a ``log`` per forwarded message; the sockets run on foxglove-sdk's own threads. Client
+The view is an observer (flexlink.ros.tools.observer): a node on its own context and spin thread. It
+subscribes to a ROS topic only while a Foxglove client subscribes to its channel (joint_states and reference
+while one watches the scene), as Foxglove's ROS bridge does: with no client it costs the graph nothing, with
+one a callback and a ``log`` per forwarded message; the sockets run on foxglove-sdk's own threads. Client
 (un)subscriptions arrive on those threads and are applied in the spin thread (a guard condition).
 
 Started by `flexlink launch --view`, the view reads the loop topics (joint_states, reference) from the
@@ -44,10 +44,10 @@ from flexlink.bag import typestore
 from flexlink.errors import ParameterError
 from flexlink.model.arm import ARM_PARAMS, TABLE_I, ArmParameters
 from flexlink.ros.convert import MessageError, raw_stamp_ns
-from flexlink.ros.introspect import message_type
-from flexlink.ros.observer import ObserverNode
-from flexlink.ros.recorder import graph_role
 from flexlink.ros.tap import TAPPED_ROLES, TapReader
+from flexlink.ros.tools.introspect import message_type
+from flexlink.ros.tools.observer import ObserverNode
+from flexlink.ros.tools.recorder import graph_role
 from flexlink.scene import ArmScene
 from flexlink.tap import Record
 from flexlink.viewer import SCENE_RATE, SCENE_TOPIC, Throttle, scene_update
