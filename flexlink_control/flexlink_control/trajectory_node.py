@@ -31,15 +31,10 @@ from flexlink.ros.node_main import run_node
 from flexlink.ros.params import declare_specs
 from flexlink.ros.qos import CONTROL_QOS, INPUT_QOS
 from flexlink.timeline import MAX_GAP, Refusals, TimeLine
-from flexlink.trajectory import TRAJECTORY_PARAMS, make_trajectory
+from flexlink.trajectory import PROFILE_KEYS, TRAJECTORY_PARAMS, make_trajectory
 from flexlink_msgs.msg import Reference
 
 NODE_PARAMS = TRAJECTORY_PARAMS + (MAX_GAP,)  # the profile's, and the time line's
-PROFILE_KEYS = {  # the parameters each profile uses, for the start-up line
-    "quintic": ("q0", "q1", "T", "t0"),
-    "step": ("q0", "q1", "omega_p", "t0"),
-    "sine": ("q0", "amplitude", "frequency", "fade", "t0"),
-}
 
 
 class TrajectoryNode(Node):

@@ -11,7 +11,9 @@ from __future__ import annotations
 import math
 from typing import NamedTuple, Protocol
 
-from flexlink.errors import ControlError
+import numpy as np
+
+from flexlink.errors import ControlError, ParameterError
 from flexlink.params import ParamSpec, validate
 
 
@@ -30,18 +32,29 @@ class Trajectory(Protocol):
 
 
 TRAJECTORY_PARAMS: tuple[ParamSpec, ...] = (
-    ParamSpec("profile", "quintic", "reference profile", choices=("quintic", "step", "sine")),
-    ParamSpec("q0", 0.0, "start position (quintic, step); offset of the sine", "rad"),
+    ParamSpec("profile", "quintic", "reference profile", choices=("quintic", "step", "sine", "multisine")),
+    ParamSpec("q0", 0.0, "start position (quintic, step); offset of the sine and the multisine", "rad"),
     ParamSpec("q1", math.pi / 4, "target position (quintic, step)", "rad"),
     ParamSpec("T", 5.0, "duration of the quintic move", "s", low=0.0, low_open=True),
     ParamSpec("omega_p", 2.0, "bandwidth of the step prefilter omega_p^3/(s+omega_p)^3 (2 % settling "
               "after 7.5/omega_p)", "rad/s", low=0.0, low_open=True),
-    ParamSpec("amplitude", 0.2, "sine amplitude", "rad"),
+    ParamSpec("amplitude", 0.2, "sine amplitude; the multisine's peak excursion from q0", "rad"),
     ParamSpec("frequency", 0.5, "sine frequency", "Hz", low=0.0, low_open=True),
-    ParamSpec("fade", 1.0, "duration of the sine's smooth fade-in", "s", low=0.0, low_open=True),
+    ParamSpec("fade", 1.0, "duration of the sine's and the multisine's smooth fade-in", "s", low=0.0,
+              low_open=True),
+    ParamSpec("f_low", 0.5, "multisine: lowest excited frequency", "Hz", low=0.0, low_open=True),
+    ParamSpec("f_high", 15.0, "multisine: highest excited frequency", "Hz", low=0.0, low_open=True),
+    ParamSpec("multisine_period", 10.0, "multisine: its period (line spacing 1/period)", "s", low=0.0,
+              low_open=True),
     ParamSpec("t0", 0.0, "start time of the profile", "s", low=0.0),
 )
 _SPEC = {spec.name: spec for spec in TRAJECTORY_PARAMS}
+PROFILE_KEYS = {  # the parameters each profile uses (the trajectory node's start-up line says them)
+    "quintic": ("q0", "q1", "T", "t0"),
+    "step": ("q0", "q1", "omega_p", "t0"),
+    "sine": ("q0", "amplitude", "frequency", "fade", "t0"),
+    "multisine": ("q0", "amplitude", "f_low", "f_high", "multisine_period", "fade", "t0"),
+}
 
 
 def _check_time(t: float) -> float:
@@ -149,7 +162,83 @@ class Sine:
         )
 
 
-def make_trajectory(**params: object) -> Quintic | PrefilteredStep | Sine:
+#: Spacing of the multisine's table [s]
+TABLE_STEP = 5e-4
+
+
+class Multisine:
+    """Periodic identification excitation: lines at k / period Hz over [f_low, f_high], equal acceleration.
+
+    q_rd = q0 + c w(t - t0) s(t - t0) with s(t) = -sum_k sin(omega_k t + phi_k) / omega_k^2, so the desired
+    acceleration (and the torque a rigid hub needs, J ddq) has the same amplitude c at every line: the
+    excitation is spread evenly over the band instead of piling up at its low end, as a flat position
+    spectrum would. Schroeder's phases phi_k = -pi k (k - 1) / N (Schroeder 1970) keep the crest factor low;
+    c is chosen so that max |c s| over one period (on a grid of 20 points per period of the highest line)
+    is ``amplitude``: the hub's excursion from q0 is bounded whatever the band. The quintic fade-in w over
+    ``fade`` seconds, as in :class:`Sine`, makes the profile C2 at its start; after it the signal repeats
+    exactly every ``period`` seconds, which identification needs (every line is a DFT bin of a period).
+    """
+
+    def __init__(self, amplitude: float, f_low: float, f_high: float, period: float, offset: float = 0.0,
+                 t0: float = 0.0, fade: float = 1.0) -> None:
+        self.amplitude = float(_SPEC["amplitude"].check(amplitude))
+        f_low, f_high = float(_SPEC["f_low"].check(f_low)), float(_SPEC["f_high"].check(f_high))
+        self.period = float(_SPEC["multisine_period"].check(period))
+        self.offset = float(_SPEC["q0"].check(offset))
+        self.t0 = float(_SPEC["t0"].check(t0))
+        self.fade = float(_SPEC["fade"].check(fade))
+        k = np.arange(math.ceil(f_low * self.period - 1e-9), math.floor(f_high * self.period + 1e-9) + 1)
+        k = k[k > 0]
+        if f_high <= f_low or k.size == 0:
+            raise ParameterError(
+                f"multisine: no line k / multisine_period in [f_low, f_high] = [{f_low:g}, {f_high:g}] Hz "
+                f"with multisine_period {self.period:g} s: f_high must exceed f_low by at least 1/period")
+        self.frequencies = k / self.period  # Hz, the excited lines
+        self._omega = 2.0 * math.pi * self.frequencies
+        i = np.arange(1, k.size + 1)
+        self._phi = -math.pi * i * (i - 1) / k.size
+        self._c = 1.0  # shape() scales by it: unscaled while the peak is found
+        dense = np.linspace(0.0, self.period, math.ceil(20.0 * f_high * self.period), endpoint=False)
+        self._c = self.amplitude / float(np.max(np.abs(self.shape(dense)[0])))
+        # sample() interpolates a table of one period (cubic Hermite on each of s, ds, dds with its own
+        # derivative; 0.5 ms spacing: error below 1e-8 of each signal's peak up to 15 Hz): a direct sum
+        # over the lines costs 10-40 us a sample, the loop's whole budget for the trajectory
+        self._n = math.ceil(self.period / TABLE_STEP)
+        self._dt = self.period / self._n
+        table = self.shape(np.arange(self._n + 1) * self._dt)
+        self._table = [list(map(float, row)) for row in table]
+
+    def shape(self, tau: np.ndarray) -> np.ndarray:
+        """Rows c s, c ds, c dds, c d3s (without fade or offset) at the times ``tau`` [s] after t0."""
+        arg = np.outer(tau, self._omega) + self._phi
+        sn, cs = np.sin(arg), np.cos(arg)
+        return self._c * np.stack([-sn @ self._omega**-2.0, -cs @ self._omega**-1.0, sn.sum(axis=1),
+                                   cs @ self._omega])
+
+    def sample(self, t: float) -> RefSample:
+        tau = _check_time(t) - self.t0
+        if tau <= 0.0:
+            return RefSample(self.offset, 0.0, 0.0)
+        w, dw, ddw = _smoothstep5(tau / self.fade)
+        dw /= self.fade
+        ddw /= self.fade * self.fade
+        x = (tau % self.period) / self._dt
+        i = min(int(x), self._n - 1)
+        u = x - i
+        # cubic Hermite basis on [0, 1]
+        u2, u3 = u * u, u * u * u
+        h00, h10, h01, h11 = 2 * u3 - 3 * u2 + 1, u3 - 2 * u2 + u, 3 * u2 - 2 * u3, u3 - u2
+        s, ds, dds, d3s = self._table
+        dt = self._dt
+
+        def at(y: list[float], dy: list[float]) -> float:
+            return h00 * y[i] + h10 * dt * dy[i] + h01 * y[i + 1] + h11 * dt * dy[i + 1]
+
+        pos, vel, acc = at(s, ds), at(ds, dds), at(dds, d3s)
+        return RefSample(self.offset + w * pos, dw * pos + w * vel, ddw * pos + 2.0 * dw * vel + w * acc)
+
+
+def make_trajectory(**params: object) -> Quintic | PrefilteredStep | Sine | Multisine:
     """Build the profile named by ``profile`` from TRAJECTORY_PARAMS (unknown or bad values raise
     ParameterError). Default: quintic 0 -> pi/4 rad in 5 s from t0 = 0 (the default experiment)."""
     p = validate(TRAJECTORY_PARAMS, params)
@@ -157,5 +246,7 @@ def make_trajectory(**params: object) -> Quintic | PrefilteredStep | Sine:
         "quintic": lambda: Quintic(p["q0"], p["q1"], p["T"], p["t0"]),
         "step": lambda: PrefilteredStep(p["q0"], p["q1"], p["omega_p"], p["t0"]),
         "sine": lambda: Sine(p["amplitude"], p["frequency"], p["q0"], p["t0"], p["fade"]),
+        "multisine": lambda: Multisine(p["amplitude"], p["f_low"], p["f_high"], p["multisine_period"],
+                                       p["q0"], p["t0"], p["fade"]),
     }
     return builders[p["profile"]]()

@@ -143,6 +143,27 @@ def test_constant_voltage_drives_the_hub_to_the_motor_steady_speed(motor_sign, a
     np.testing.assert_allclose(board.state[[1, 2, 4, 5]], 0.0, atol=1e-4)
 
 
+def test_the_motors_speed_terms_act_continuously_as_in_the_observers_model():
+    # The board's hub under a small voltage against the bridge observer's model: the arm linearised at
+    # rest with the motor's back-EMF and friction as hub damping, discretised exactly (zero-order hold of
+    # V only). Holding the speed terms over each period instead (an explicit scheme) would lower the hub's
+    # apparent inertia by (C2 + Beq) h / 2, 1.5 % of M_r*: the response would differ by about that much.
+    from flexlink.hw.observer import ModalObserver
+    from flexlink.hw.rig import Conversions
+
+    board = started(gauge_noise=0.0, Beq=0.004)
+    observer = ModalObserver(ArmModel(FLEXGAGE), Conversions(), H, Beq=0.004)
+    Ad, Bd = observer.Ad, observer.Bd
+    x = np.zeros(len(Ad))
+    worst = 0.0
+    for k in range(600):
+        volts = board.write(0.05 * math.sin(2 * math.pi * 2.0 * k * H) + 0.02)
+        board.read()
+        x = Ad @ x + Bd * volts
+        worst = max(worst, abs(board.state[0] - x[0]))
+    assert worst < 1e-3 * abs(x[0])  # the arm's own nonlinearity at these amplitudes is far below it
+
+
 def test_board_watchdog_zeroes_the_output_once_when_not_written_in_time():
     board = started(watchdog=0.05)
     volts = board.write(2.0)

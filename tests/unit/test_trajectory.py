@@ -1,4 +1,5 @@
-"""Reference profiles: endpoints, C2 continuity across start and end, derivatives consistent."""
+"""Reference profiles: endpoints, C2 continuity across start and end, derivatives consistent; the
+multisine's lines, equal acceleration, period and peak."""
 
 from __future__ import annotations
 
@@ -8,15 +9,25 @@ import numpy as np
 import pytest
 
 from flexlink.errors import ControlError, ParameterError
-from flexlink.trajectory import PrefilteredStep, Quintic, RefSample, Sine, make_trajectory
+from flexlink.trajectory import (
+    PROFILE_KEYS,
+    TRAJECTORY_PARAMS,
+    Multisine,
+    PrefilteredStep,
+    Quintic,
+    RefSample,
+    Sine,
+    make_trajectory,
+)
 
 PROFILES = {
     "quintic": Quintic(0.2, -0.6, 2.0, t0=0.5),
     "step": PrefilteredStep(0.2, -0.6, 4.0, t0=0.5),
     "sine": Sine(0.3, 1.5, offset=0.1, t0=0.5, fade=0.8),
+    "multisine": Multisine(0.05, 0.5, 15.0, 4.0, offset=0.1, t0=0.5, fade=0.8),
 }
 # the instants where a piece ends and another begins
-JOINTS = {"quintic": (0.5, 2.5), "step": (0.5,), "sine": (0.5, 1.3)}
+JOINTS = {"quintic": (0.5, 2.5), "step": (0.5,), "sine": (0.5, 1.3), "multisine": (0.5, 1.3)}
 
 
 def test_quintic_endpoints_rest_to_rest():
@@ -91,3 +102,43 @@ def test_nonfinite_time_rejected():
         Quintic(0.0, 1.0, 1.0).sample(math.nan)
     with pytest.raises(ParameterError):
         Quintic(0.0, 1.0, -1.0)
+
+
+def test_every_profile_names_the_parameters_it_uses():
+    profiles = next(spec for spec in TRAJECTORY_PARAMS if spec.name == "profile").choices
+    names = {spec.name for spec in TRAJECTORY_PARAMS}
+    assert set(PROFILE_KEYS) == set(profiles)
+    assert all(set(keys) <= names for keys in PROFILE_KEYS.values())
+
+
+def test_multisine_excites_its_band_with_equal_acceleration_and_repeats_every_period():
+    period, h = 4.0, 1e-3
+    ms = Multisine(0.05, 0.5, 15.0, period, t0=0.5, fade=0.8)
+    assert ms.frequencies == pytest.approx(np.arange(2, 61) / period)  # k / period in [0.5, 15] Hz
+    t = 2.0 + np.arange(int(period / h)) * h  # one whole period after the fade
+    acc = np.array([ms.sample(tk).acceleration for tk in t])
+    later = np.array([ms.sample(tk + period).acceleration for tk in t])
+    assert np.max(np.abs(later - acc)) < 1e-9 * np.max(np.abs(acc))
+    spectrum = np.abs(np.fft.rfft(acc)) * 2 / acc.size  # amplitude per DFT line of the period
+    lines = np.arange(2, 61)
+    assert spectrum[lines] == pytest.approx(np.full(lines.size, spectrum[lines].mean()), rel=1e-6)
+    others = np.delete(spectrum, lines)
+    assert np.max(others) < 1e-6 * spectrum[lines].mean()
+    position = np.array([ms.sample(tk).position for tk in t])
+    assert np.max(np.abs(position)) == pytest.approx(0.05, rel=2e-3)  # the peak it promises
+
+
+def test_multisine_interpolates_its_table_to_the_direct_sum():
+    ms = Multisine(0.2, 0.5, 15.0, 10.0, t0=1.0, fade=1.0)
+    t = np.random.default_rng(3).uniform(2.0, 40.0, 400)  # after the fade: the shape itself
+    direct = ms.shape(t - 1.0)[:3].T
+    sampled = np.array([ms.sample(tk) for tk in t])
+    peak = np.max(np.abs(direct), axis=0)
+    assert np.all(np.max(np.abs(sampled - direct), axis=0) < 1e-8 * peak)
+
+
+def test_multisine_without_a_line_in_its_band_is_refused():
+    with pytest.raises(ParameterError, match="no line"):
+        make_trajectory(profile="multisine", f_low=2.01, f_high=2.05, multisine_period=10.0)
+    with pytest.raises(ParameterError, match="no line"):
+        make_trajectory(profile="multisine", f_low=5.0, f_high=1.0)

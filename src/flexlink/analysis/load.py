@@ -129,10 +129,7 @@ def match_topics(topics: dict[str, str], namespace: str | None = None) -> tuple[
     ns = None if namespace is None else "/" + namespace.strip("/")
     for role, msgtype in ROLES.items():
         suffix = "/" + role.lstrip("/")
-        if ns is not None and not role.startswith("/"):
-            names = [n for n in topics if n == (ns if ns != "/" else "") + suffix]
-        else:
-            names = [n for n in topics if n == role or n.endswith(suffix)]
+        names = _named(topics, role, ns)
         typed = [n for n in names if topics[n] == msgtype]
         if len(typed) > 1:
             raise AnalysisError(
@@ -149,6 +146,14 @@ def match_topics(topics: dict[str, str], namespace: str | None = None) -> tuple[
                 f"{', '.join(sorted(topics)) or 'none'}")
         notes.append(f"{role} is not in the bag{wrong}: {_SKIPPED[role]}")
     return found, notes
+
+
+def _named(topics: dict[str, str], role: str, ns: str | None) -> list[str]:
+    """The topics named like ``role`` or ending in ``/<role>`` (in namespace ``ns`` when given)."""
+    suffix = "/" + role.lstrip("/")
+    if ns is not None and not role.startswith("/"):
+        return [n for n in topics if n == (ns if ns != "/" else "") + suffix]
+    return [n for n in topics if n == role or n.endswith(suffix)]
 
 
 def _open(bag: Path) -> Reader:
@@ -310,6 +315,31 @@ def _series(high: dict, roles: dict[str, str], base: np.ndarray, notes: list[str
         if missing:
             notes.append(f"{roles[role]}: {missing} of {base.size} samples have no message")
     return series
+
+
+def load_topic(bag: Path | str, role: str, msgtype: str, namespace: str | None = None,
+               progress: Progress | None = None) -> tuple[dict[str, np.ndarray], str]:
+    """The columns of the one topic of ``bag`` that plays ``role`` (matched as :func:`match_topics` does),
+    sorted by header stamp with each stamp once (``_ns``), and that topic's name. Raises AnalysisError for
+    an unreadable bag, a topic that is absent, ambiguous or empty."""
+    path, name = Path(bag), str(bag)
+    reader = _open(path)
+    try:
+        topics = {c.topic: c.msgtype for c in reader.connections}
+        ns = None if namespace is None else "/" + namespace.strip("/")
+        names = [n for n in _named(topics, role, ns) if topics[n] == msgtype]
+        if len(names) != 1:
+            why = "is ambiguous: " + ", ".join(sorted(names)) if names else "is not in the bag"
+            raise AnalysisError(f"{name}: {role} ({msgtype}) {why}; its topics: "
+                                f"{', '.join(sorted(topics)) or 'none'}")
+        raw = read_topics(reader, name, {role: [c for c in reader.connections if c.topic == names[0]]},
+                          progress)
+    finally:
+        reader.close()
+    cols = _decode(typestore(), name, raw[role], [])
+    if not cols:
+        raise AnalysisError(f"{name}: {names[0]} has no messages")
+    return _by_stamp(cols)[0], names[0]
 
 
 def load_run(bag: Path | str, namespace: str | None = None, progress: Progress | None = None) -> RunData:

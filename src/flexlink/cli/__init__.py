@@ -17,6 +17,7 @@ from flexlink.analysis.command import register as register_analyze
 from flexlink.cli.args import Parser
 from flexlink.cli.batch import add_model, add_reproduce, add_simulate, add_stability
 from flexlink.cli.graph import add_bag, add_launch, add_run, add_view
+from flexlink.cli.identify import add_identify
 from flexlink.cli.tools import add_bridge, add_node, add_param, add_topic
 from flexlink.errors import FlexlinkError, InputError, ParameterError
 from flexlink.proc import install_signal_handlers
@@ -39,6 +40,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_node(sub)
     add_reproduce(sub)
     add_stability(sub)
+    add_identify(sub)
     return parser
 
 

@@ -27,10 +27,10 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def cmd_launch(args: argparse.Namespace) -> int:
-    from flexlink.ros.tools.launcher import Launch, load_graph
+    from flexlink.ros.tools.launcher import Launch, load_graph, with_params_files
 
     # SIGINT and SIGTERM (a supervisor, `kill`) stop the nodes and close the bag alike (main's handlers)
-    graph = load_graph(args.graph)
+    graph = with_params_files(load_graph(args.graph), args.params_file)
     mode = args.mode or graph.modes[0]
     monitor = recorder = None
     extra, env, tap = {}, {}, None
@@ -357,6 +357,9 @@ def add_launch(sub: Any) -> None:
         help="timing (default: the graph's first mode: lockstep for sim graphs, realtime for hardware ones)",
     )
     p.add_argument("--duration", type=gt0, help="simulated (lockstep) or wall (realtime) seconds to run")
+    p.add_argument("--params-file", action="append", default=[], metavar="FILE",
+                   help="parameters laid over the graph's ({node: {ros__parameters: {...}}}; repeatable, the "
+                        "last wins), e.g. the one `flexlink identify --write` gives")
     p.add_argument(
         "--record",
         metavar="DIR",

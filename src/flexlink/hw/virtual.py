@@ -1,9 +1,10 @@
 """The virtual board: a Q8-series board wired to a FLEXGAGE/SRV02 rig, emulated with the plant physics.
 
 What it models (each a parameter with the real rig's value as default, flexlink.hw.rig): the DAC
-(+-10 V, 16 bits) and the amplifier gain; the SRV02 motor, tau = C1 V - (C2 + Beq) dtheta, held over each
-period like the rest of the input (explicit in the speed terms: their time constant, J / C2 ~ 0.09 s, is
-90 periods); the arm itself (flexlink.model.plant.Plant, the same integrator as the simulated plant); the
+(+-10 V, 16 bits) and the amplifier gain; the SRV02 motor, tau = C1 V - (C2 + Beq) dtheta, with V held
+over each period and the speed terms integrated with the arm (the back-EMF acts continuously: holding it
+over the period, as an explicit scheme would, lowers the hub's apparent inertia by (C2 + Beq) h / 2,
+1.5 % of the FLEXGAGE's M_r*, which an identification then reports as the rig's); the arm itself (flexlink.model.plant.Plant, the same integrator as the simulated plant); the
 encoder (4096 counts/rev, counts truncated towards minus infinity, zero at start, ``encoder_sign`` for the
 wiring); the strain gauge (equivalent tip deflection c . q_f over the true calibration, plus the true
 offset and Gaussian noise, through the 16-bit +-10 V ADC); the board watchdog (0 V when the output has not
@@ -71,7 +72,7 @@ class VirtualBoard:
         self._gauge_scale = 1.0 / gauge_m_per_volt
         self._gauge_offset = gauge_offset
         self._gauge_noise = gauge_noise
-        self._motor = (C1 * amp_gain, C2 + Beq)
+        self._motor = (C1 * amp_gain, C2 + Beq)  # torque per DAC volt, speed damping
         self._watchdog = watchdog
         self._rng = np.random.default_rng(seed)
         self._clock = clock
@@ -82,7 +83,7 @@ class VirtualBoard:
     def start(self) -> None:
         if self._plant is not None:
             raise BoardError("virtual board: already started")
-        self._plant = Plant(self.arm, h=self.period)
+        self._plant = Plant(self.arm, h=self.period, hub_damping=self._motor[1])
         # compile the integrator now: the first period must not take the JIT's second
         self._plant.model.step(self._plant.x, 0.0, self.period, self._plant.substeps)
         self._c = gauge_row(self._plant.model)
@@ -106,8 +107,7 @@ class VirtualBoard:
         while self._k < target:
             if (self._k - self._written) * self.period >= self._watchdog and self._volts != 0.0:
                 self._volts, expired = 0.0, True
-            C1, C2 = self._motor
-            plant.advance(C1 * self._motor_sign * self._volts - C2 * plant.dq[0])
+            plant.advance(self._motor[0] * self._motor_sign * self._volts)
             self._k += 1
         q = plant.q
         counts = math.floor(self._encoder_sign * q[0] / self._count)

@@ -206,11 +206,21 @@ class ArmModel:
         return _derivative(np.asarray(x, dtype=float), float(tau), *self._terms)
 
     def stepper(
-        self, h: float, substeps: int
+        self, h: float, substeps: int, hub_damping: float = 0.0
     ) -> Callable[[NDArray[np.float64], float], tuple[NDArray[np.float64], bool, float]]:
         """A fast ``(x, tau) -> (x_next, finite, ddq_r at the start)`` advancing h [s] with tau held
-        (zero-order hold) in ``substeps`` classical RK4 steps; x must be a float64 array."""
-        return partial(_rk4, h / substeps, substeps, *self._terms)
+        (zero-order hold) in ``substeps`` classical RK4 steps; x must be a float64 array. ``hub_damping``
+        [N m s/rad] adds the hub torque -hub_damping dq_r inside the integration (a motor's back-EMF and
+        viscous friction act continuously, not held over the period)."""
+        return partial(_rk4, h / substeps, substeps, float(hub_damping), *self._terms)
+
+    def respond(self, x0: NDArray[np.float64], tau: NDArray[np.float64], h: float, substeps: int,
+                hub_damping: float = 0.0) -> NDArray[np.float64]:
+        """States x_k (rows) at the start of each period k of an open-loop run from x0 with tau[k] held
+        over period k (the stepper's integration, for a whole input sequence at once); non-finite rows
+        from where the state left the model's range."""
+        return _respond(h / substeps, substeps, float(hub_damping), *self._terms,
+                        np.asarray(x0, dtype=float), np.ascontiguousarray(tau, dtype=float))
 
     def step(self, x: NDArray[np.float64], tau: float, h: float, substeps: int) -> NDArray[np.float64]:
         """Advance x by h [s] with tau held; raises ModelError if the state becomes non-finite."""
@@ -266,8 +276,9 @@ class ArmModel:
 
 
 @numba.njit(cache=True)
-def _forces(x, tau, C_rr, K_ff, D_ff, w, c, I_t, r_f):  # pragma: no cover - jitted
-    """Fill r_f (modal right-hand side of M(q) ddq = r) and return (r_r - w^T r_f, M_r*(q)).
+def _forces(x, tau, d_r, C_rr, K_ff, D_ff, w, c, I_t, r_f):  # pragma: no cover - jitted
+    """Fill r_f (modal right-hand side of M(q) ddq = r) and return (r_r - w^T r_f, M_r*(q)); the hub
+    torque is tau - d_r dq_r.
 
     Explicit loops: for a handful of modes they beat BLAS calls and allocate nothing.
     """
@@ -275,7 +286,7 @@ def _forces(x, tau, C_rr, K_ff, D_ff, w, c, I_t, r_f):  # pragma: no cover - jit
     dqr = x[1 + n]
     J = I_t
     coriolis = 0.0
-    reduced = tau
+    reduced = tau - d_r * dqr
     for i in range(n):
         cq = 0.0
         kq = 0.0
@@ -296,9 +307,9 @@ def _forces(x, tau, C_rr, K_ff, D_ff, w, c, I_t, r_f):  # pragma: no cover - jit
 
 
 @numba.njit(cache=True)
-def _derivative_into(x, tau, C_rr, K_ff, D_ff, M_ff_inv, w, c, I_t, r_f, out):  # pragma: no cover - jitted
+def _derivative_into(x, tau, d_r, C_rr, K_ff, D_ff, M_ff_inv, w, c, I_t, r_f, out):  # pragma: no cover
     n = C_rr.shape[0]
-    reduced, M_r_star = _forces(x, tau, C_rr, K_ff, D_ff, w, c, I_t, r_f)
+    reduced, M_r_star = _forces(x, tau, d_r, C_rr, K_ff, D_ff, w, c, I_t, r_f)
     ddqr = reduced / M_r_star
     for i in range(1 + n):
         out[i] = x[1 + n + i]
@@ -313,13 +324,13 @@ def _derivative_into(x, tau, C_rr, K_ff, D_ff, M_ff_inv, w, c, I_t, r_f, out):  
 @numba.njit(cache=True)
 def _derivative(x, tau, I_t, C_rr, M_ff_inv, w, c, K_ff, D_ff):  # pragma: no cover - jitted
     out = np.empty_like(x)
-    _derivative_into(x, tau, C_rr, K_ff, D_ff, M_ff_inv, w, c, I_t, np.empty(C_rr.shape[0]), out)
+    _derivative_into(x, tau, 0.0, C_rr, K_ff, D_ff, M_ff_inv, w, c, I_t, np.empty(C_rr.shape[0]), out)
     return out
 
 
 @numba.njit(cache=True)
-def _rk4(dt, substeps, I_t, C_rr, M_ff_inv, w, c, K_ff, D_ff, x0, tau):  # pragma: no cover - jitted
-    """Classical RK4, ``substeps`` steps of dt with tau held.
+def _rk4(dt, substeps, d_r, I_t, C_rr, M_ff_inv, w, c, K_ff, D_ff, x0, tau):  # pragma: no cover - jitted
+    """Classical RK4, ``substeps`` steps of dt with tau held and the hub damping d_r.
 
     Returns (x, all entries finite, hub acceleration at the start: the first stage's ddq_r, for free)."""
     m = x0.shape[0]
@@ -328,18 +339,18 @@ def _rk4(dt, substeps, I_t, C_rr, M_ff_inv, w, c, K_ff, D_ff, x0, tau):  # pragm
     k1, k2, k3, k4, y = np.empty(m), np.empty(m), np.empty(m), np.empty(m), np.empty(m)
     ddq_r0 = 0.0
     for step in range(substeps):
-        _derivative_into(x, tau, C_rr, K_ff, D_ff, M_ff_inv, w, c, I_t, r_f, k1)
+        _derivative_into(x, tau, d_r, C_rr, K_ff, D_ff, M_ff_inv, w, c, I_t, r_f, k1)
         if step == 0:
             ddq_r0 = k1[m // 2]
         for i in range(m):
             y[i] = x[i] + 0.5 * dt * k1[i]
-        _derivative_into(y, tau, C_rr, K_ff, D_ff, M_ff_inv, w, c, I_t, r_f, k2)
+        _derivative_into(y, tau, d_r, C_rr, K_ff, D_ff, M_ff_inv, w, c, I_t, r_f, k2)
         for i in range(m):
             y[i] = x[i] + 0.5 * dt * k2[i]
-        _derivative_into(y, tau, C_rr, K_ff, D_ff, M_ff_inv, w, c, I_t, r_f, k3)
+        _derivative_into(y, tau, d_r, C_rr, K_ff, D_ff, M_ff_inv, w, c, I_t, r_f, k3)
         for i in range(m):
             y[i] = x[i] + dt * k3[i]
-        _derivative_into(y, tau, C_rr, K_ff, D_ff, M_ff_inv, w, c, I_t, r_f, k4)
+        _derivative_into(y, tau, d_r, C_rr, K_ff, D_ff, M_ff_inv, w, c, I_t, r_f, k4)
         for i in range(m):
             x[i] += (dt / 6.0) * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
     finite = True
@@ -349,9 +360,19 @@ def _rk4(dt, substeps, I_t, C_rr, M_ff_inv, w, c, K_ff, D_ff, x0, tau):  # pragm
 
 
 @numba.njit(cache=True)
+def _respond(dt, substeps, d_r, I_t, C_rr, M_ff_inv, w, c, K_ff, D_ff, x0, tau):  # pragma: no cover
+    out = np.empty((tau.size, x0.size))
+    x = x0.copy()
+    for k in range(tau.size):
+        out[k] = x
+        x = _rk4(dt, substeps, d_r, I_t, C_rr, M_ff_inv, w, c, K_ff, D_ff, x, tau[k])[0]
+    return out
+
+
+@numba.njit(cache=True)
 def _hub_dynamics(q, dq, I_t, C_rr, M_ff_inv, w, c, K_ff, D_ff):  # pragma: no cover - jitted
     reduced, M_r_star = _forces(
-        np.concatenate((q, dq)), 0.0, C_rr, K_ff, D_ff, w, c, I_t, np.empty(C_rr.shape[0])
+        np.concatenate((q, dq)), 0.0, 0.0, C_rr, K_ff, D_ff, w, c, I_t, np.empty(C_rr.shape[0])
     )
     return M_r_star, -reduced
 

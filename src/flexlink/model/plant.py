@@ -25,7 +25,8 @@ def default_substeps(model: ArmModel, h: float) -> int:
 
 
 class Plant:
-    """Hub + flexible link integrated over control periods of ``h`` seconds with the torque held."""
+    """Hub + flexible link integrated over control periods of ``h`` seconds with the torque held; with
+    ``hub_damping`` the hub torque is the held one minus hub_damping dq_r, integrated with the arm."""
 
     def __init__(
         self,
@@ -33,11 +34,15 @@ class Plant:
         h: float = 1e-3,
         substeps: int | None = None,
         x0: NDArray[np.float64] | None = None,
+        hub_damping: float = 0.0,
     ) -> None:
         if not (math.isfinite(h) and h > 0):
             raise ParameterError(f"h: the control period must be a positive number of seconds, got {h!r}")
+        if not (math.isfinite(hub_damping) and hub_damping >= 0):
+            raise ParameterError(f"hub_damping: must be >= 0 N m s/rad, got {hub_damping!r}")
         self._basis = params
         self.h = h
+        self.hub_damping = float(hub_damping)
         self._use(ArmModel(params), substeps)
         self.x = np.zeros(2 * self.model.n) if x0 is None else np.array(x0, dtype=float)
         self.t = 0.0
@@ -86,4 +91,4 @@ class Plant:
     def _use(self, model: ArmModel, substeps: int | None) -> None:
         self.model = model
         self.substeps = substeps or default_substeps(model, self.h)
-        self._stepper = model.stepper(self.h, self.substeps)
+        self._stepper = model.stepper(self.h, self.substeps, self.hub_damping)

@@ -36,7 +36,7 @@ import tempfile
 import threading
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, TextIO
 
@@ -184,6 +184,30 @@ def load_graph(graph: str) -> Graph:
         except ParameterError as err:
             raise GraphError(f"{path}: containers.{name}: {err}") from None
     return Graph(path, tuple(nodes), plant, params, modes, settings)
+
+
+def with_params_files(graph: Graph, files: Sequence[str | Path]) -> Graph:
+    """``graph`` with the parameters of each params file (``{node: {ros__parameters: {...}}}``, as the
+    graph's own ``parameters``) laid over its own, a later file over an earlier one; a file naming a node
+    the graph does not have is refused, so a typo does not go unnoticed."""
+    params = {name: dict(v["ros__parameters"] or {}) for name, v in graph.parameters.items()}
+    names = [n.name for n in graph.nodes]
+    for file in files:
+        try:
+            data = yaml.safe_load(Path(file).read_text())
+        except (OSError, yaml.YAMLError) as exc:
+            raise GraphError(f"params file {file}: cannot read it: {exc}") from None
+        if not isinstance(data, dict) or not all(
+                isinstance(v, dict) and isinstance(v.get("ros__parameters"), dict) for v in data.values()):
+            raise GraphError(f"params file {file}: must be in the params-file format "
+                             "({node: {ros__parameters: {name: value, ...}}})")
+        unknown = sorted(set(data) - set(names))
+        if unknown:
+            raise GraphError(f"params file {file}: {', '.join(map(str, unknown))} not in the graph "
+                             f"{graph.source.name} (its nodes: {', '.join(names)})")
+        for node, values in data.items():
+            params.setdefault(node, {}).update(values["ros__parameters"])
+    return replace(graph, parameters={name: {"ros__parameters": v} for name, v in params.items()})
 
 
 def graph_parameters(graph: Graph, mode: str, duration: float | None, observers: int = 0,
