@@ -1,14 +1,15 @@
 """The virtual board: a Q8-series board wired to a FLEXGAGE/SRV02 rig, emulated with the plant physics.
 
-What it models (each a parameter with the real rig's value as default, flexlink.hw.rig): the DAC
-(+-10 V, 16 bits) and the amplifier gain; the SRV02 motor, tau = C1 V - (C2 + Beq) dtheta, with V held
-over each period and the speed terms integrated with the arm (the back-EMF acts continuously: holding it
-over the period, as an explicit scheme would, lowers the hub's apparent inertia by (C2 + Beq) h / 2,
-1.5 % of the FLEXGAGE's M_r*, which an identification then reports as the rig's); the arm itself (flexlink.model.plant.Plant, the same integrator as the simulated plant); the
-encoder (4096 counts/rev, counts truncated towards minus infinity, zero at start, ``encoder_sign`` for the
-wiring); the strain gauge (equivalent tip deflection c . q_f over the true calibration, plus the true
-offset and Gaussian noise, through the 16-bit +-10 V ADC); the board watchdog (0 V when the output has not
-been written for ``watchdog`` s). Wiring errors can be emulated with ``encoder_sign`` and ``motor_sign``.
+What it models (each a parameter with the real rig's value as default, flexlink.hw.rig): the DAC (+-10 V, 16
+bits) and the amplifier gain; the SRV02 motor, tau = C1 V - (C2 + Beq) dtheta, with V held over each period
+and the speed terms integrated with the arm (the back-EMF acts continuously: holding it over the period, as
+an explicit scheme would, lowers the hub's apparent inertia by (C2 + Beq) h / 2, 1.5 % of the FLEXGAGE's
+M_r*, which an identification then reports as the rig's); the arm itself (flexlink.model.plant.Plant, the
+same integrator as the simulated plant); the encoder (4096 counts/rev, counts truncated towards minus
+infinity, zero at start, ``encoder_sign`` for the wiring); the strain gauge (equivalent tip deflection c .
+q_f over the true calibration, plus the true offset and Gaussian noise, through the 16-bit +-10 V ADC); the
+board watchdog (0 V when the output has not been written for ``watchdog`` s). Wiring errors can be emulated
+with ``encoder_sign`` and ``motor_sign``.
 
 Pacing: with ``paced`` the board keeps its own 1/period clock on the monotonic clock (``read`` sleeps to
 the next sample; a late reader gets the newest sample, the physics having run every period with the
