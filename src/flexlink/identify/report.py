@@ -4,11 +4,13 @@
 from __future__ import annotations
 
 import math
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from flexlink.identify.design import Design, design_text
 from flexlink.identify.fit import FREE, Identification, linear_system, respond
 from flexlink.model.arm import ARM_PARAMS
 
@@ -70,17 +72,16 @@ def b_bracket(res: Identification) -> tuple[float, float]:
     return min(B_BRACKET[0] * b, b - 3 * sb), max(B_BRACKET[1] * b, b + 3 * sb)
 
 
-def params_file(res: Identification) -> dict[str, Any]:
+def params_file(res: Identification, design: Design) -> dict[str, Any]:
     """The parameters of the identified rig for ``flexlink launch --params-file``: the bridge's physics
-    (its observer and the virtual board's model), every control node's ``model.*`` and the b the ESO and
-    the controller assume (b0; [b_min, b_max] around it)."""
+    (its observer and the virtual board's model), every control node's ``model.*`` and the designed ESO
+    and law parameters (:mod:`flexlink.identify.design`)."""
     p = res.params
-    b_min, b_max = b_bracket(res)
     model = {f"model.{s.name}": p[s.name] for s in ARM_PARAMS}
     return {
         "hardware_bridge": {"ros__parameters": {k: p[k] for k in FREE}},
-        "eso": {"ros__parameters": {**model, "b0": math.sqrt(b_min * b_max)}},
-        "controller": {"ros__parameters": {**model, "b_min": b_min, "b_max": b_max}},
+        "eso": {"ros__parameters": {**model, **design.eso}},
+        "controller": {"ros__parameters": {**model, **design.controller}},
     }
 
 
@@ -96,7 +97,15 @@ def _frf(res: Identification, p: dict[str, float], f: np.ndarray) -> tuple[np.nd
     return out[:, 0], out[:, 1]
 
 
-def write_report(res: Identification, directory: Path, provenance: str) -> Path:
+def design_json(d: Design) -> dict[str, Any]:
+    return {"eso": d.eso, "controller": d.controller, "certified": d.certified,
+            "candidates": [asdict(c) for c in d.candidates],
+            "box": {"corners": d.corners, "stable": d.box_stable, "delay_margin_samples": d.box_margin,
+                    "slowest_decay_per_s": d.box_decay},
+            "graph_gains": asdict(d.shipped)}
+
+
+def write_report(res: Identification, design: Design, directory: Path, provenance: str) -> Path:
     """DIR/report.md, DIR/identify_time.png and DIR/identify_frequency.png."""
     import scipy.signal
 
@@ -149,7 +158,7 @@ def write_report(res: Identification, directory: Path, provenance: str) -> Path:
     plt.close(fig)
     report = directory / "report.md"
     report.write_text("\n".join([
-        "# Identification", "", provenance, "", text(res), "",
+        "# Identification", "", provenance, "", text(res), design_text(design), "",
         "![measured and predicted](identify_time.png)", "",
         "![frequency response](identify_frequency.png)", ""]))
     return report
