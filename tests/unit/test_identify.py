@@ -14,10 +14,12 @@ import math
 import numpy as np
 import pytest
 
+from flexlink.cli.identify import graph_values
 from flexlink.hw.bridge import CORE_PARAMS
 from flexlink.hw.rig import C1_SRV02, C2_SRV02, FLEXGAGE, INCH
 from flexlink.hw.virtual import VirtualBoard
 from flexlink.identify import report
+from flexlink.identify.design import MIN_MARGIN, design
 from flexlink.identify.fit import FREE, arm_model, derived, identify
 from flexlink.identify.record import IdentifyError, from_status, read_record
 from flexlink.params import validate
@@ -85,8 +87,25 @@ def test_a_rig_unlike_its_model_is_identified_within_the_goals_and_its_sigmas(id
     assert res.chi2 == pytest.approx(1.0, abs=0.01)
 
 
-def test_the_params_file_carries_the_rig_to_the_bridge_and_every_control_node(identified):
-    out = report.params_file(identified)
+@pytest.fixture(scope="module")
+def designed(identified):
+    graph = graph_values("virtual_robust_adrc")  # the shipped rig graph's gains
+    return design(identified, graph["eso"], graph["controller"], report.b_bracket(identified))
+
+
+def test_the_design_damps_the_first_mode_the_shipped_gains_lose_and_is_certified(designed):
+    # the certificate on the identified arm (delay 1 sample: the rig's): the shipped hub-only set
+    # (observer_modes 0, kf 0, Ks 1) has a growing first mode on this lightly damped, loaded link
+    assert not designed.shipped.stable and designed.shipped.decay < 0
+    chosen = next(c for c in designed.candidates if c.kf == designed.controller["kf"])
+    assert chosen.kf > 0 and chosen.margin >= MIN_MARGIN
+    assert chosen.decay == max(c.decay for c in designed.candidates if c.stable and c.margin >= MIN_MARGIN)
+    assert designed.corners == 2 ** len(FREE) and designed.certified
+    assert designed.eso["observer_modes"] == 1 and designed.eso["pull_gain"] == 1.0
+
+
+def test_the_params_file_carries_the_rig_to_the_bridge_and_every_control_node(identified, designed):
+    out = report.params_file(identified, designed)
     assert set(out) == {"hardware_bridge", "eso", "controller"}
     bridge = out["hardware_bridge"]["ros__parameters"]
     assert bridge == {k: identified.params[k] for k in FREE}
@@ -98,6 +117,7 @@ def test_the_params_file_carries_the_rig_to_the_bridge_and_every_control_node(id
     b_min, b_max = (out["controller"]["ros__parameters"][k] for k in ("b_min", "b_max"))
     assert b_min < b < b_max
     assert out["eso"]["ros__parameters"]["b0"] == pytest.approx(math.sqrt(b_min * b_max))
+    assert out["controller"]["ros__parameters"]["kf"] == designed.controller["kf"]
     assert "first clamped mode" in report.text(identified)
     assert report.as_json(identified)["parameters"]["b"]["value"] == b
 
