@@ -80,6 +80,15 @@ def _smoothstep5(x: float) -> tuple[float, float, float]:
             60.0 * x * (1.0 - x) * (1.0 - 2.0 * x))
 
 
+def _faded(offset: float, x: float, fade: float, s: float, ds: float, dds: float) -> RefSample:
+    """offset + w s with its derivatives, w the quintic blend at x = tau / fade (the fade-in envelope:
+    w, w', w'' zero at the start, w', w'' zero at its end); ds, dds the derivatives of s."""
+    w, dw, ddw = _smoothstep5(x)
+    dw /= fade
+    ddw /= fade * fade
+    return RefSample(offset + w * s, dw * s + w * ds, ddw * s + 2.0 * dw * ds + w * dds)
+
+
 class Quintic:
     """Rest-to-rest quintic move from ``q0`` to ``q1`` in ``T`` seconds starting at ``t0``.
 
@@ -149,17 +158,9 @@ class Sine:
         tau = _check_time(t) - self.t0
         if tau <= 0.0:
             return RefSample(self.offset, 0.0, 0.0)
-        w, dw, ddw = _smoothstep5(tau / self.fade)
-        dw /= self.fade
-        ddw /= self.fade * self.fade
         omega = 2.0 * math.pi * self.frequency_hz
-        sn, cs = math.sin(omega * tau), math.cos(omega * tau)
-        a = self.amplitude
-        return RefSample(
-            self.offset + a * w * sn,
-            a * (dw * sn + w * omega * cs),
-            a * (ddw * sn + 2.0 * dw * omega * cs - w * omega * omega * sn),
-        )
+        a_sn, a_cs = self.amplitude * math.sin(omega * tau), self.amplitude * math.cos(omega * tau)
+        return _faded(self.offset, tau / self.fade, self.fade, a_sn, omega * a_cs, -omega * omega * a_sn)
 
 
 #: Spacing of the multisine's table [s]
@@ -219,9 +220,6 @@ class Multisine:
         tau = _check_time(t) - self.t0
         if tau <= 0.0:
             return RefSample(self.offset, 0.0, 0.0)
-        w, dw, ddw = _smoothstep5(tau / self.fade)
-        dw /= self.fade
-        ddw /= self.fade * self.fade
         x = (tau % self.period) / self._dt
         i = min(int(x), self._n - 1)
         u = x - i
@@ -234,8 +232,7 @@ class Multisine:
         def at(y: list[float], dy: list[float]) -> float:
             return h00 * y[i] + h10 * dt * dy[i] + h01 * y[i + 1] + h11 * dt * dy[i + 1]
 
-        pos, vel, acc = at(s, ds), at(ds, dds), at(dds, d3s)
-        return RefSample(self.offset + w * pos, dw * pos + w * vel, ddw * pos + 2.0 * dw * vel + w * acc)
+        return _faded(self.offset, tau / self.fade, self.fade, at(s, ds), at(ds, dds), at(dds, d3s))
 
 
 def make_trajectory(**params: object) -> Quintic | PrefilteredStep | Sine | Multisine:
