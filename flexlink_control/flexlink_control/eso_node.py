@@ -127,9 +127,11 @@ class EsoNode(Node):
         """Say a second joint_states publisher once, when it is seen (its samples are gated, _fits)."""
         n = self._state_sub.get_publisher_count()
         if n > 1 and self.sources <= 1:
+            what = ("only this process's plant is taken, every sample from another process is refused"
+                    if sole_source(self._state_sub)
+                    else "samples that do not fit the observer's arm are refused")
             self.get_logger().warning(
-                f"joint_states has {n} publishers (a second plant, or a bag played on this domain?): samples "
-                "that do not fit the observer's arm are refused")
+                f"joint_states has {n} publishers (a second plant, or a bag played on this domain?): {what}")
         self.sources = n
 
     def _fits(self, s: JointSample) -> bool:

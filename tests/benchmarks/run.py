@@ -47,7 +47,8 @@ def emit(name: str, value: float | None, unit: str, **extra: float | str) -> Non
 
 def _shown(value: object) -> str:
     if isinstance(value, float):
-        return f"{value:.4g}"
+        # a rate just under 1 (a deadline hit rate 0.99995) keeps its digits: 4 significant would say 1
+        return f"{value:.5f}" if 0.99 <= abs(value) < 1.0 else f"{value:.4g}"
     return "" if value is None else str(value).replace("|", "\\|")
 
 
@@ -450,6 +451,8 @@ def _two_process_rig(tmp: Path) -> Path:
         if node["name"] != "hardware_bridge":
             node["container"] = "control"
     graph["parameters"]["hardware_bridge"]["ros__parameters"]["virtual_process"] = False
+    # the rig container's settings (its executor thread just below the bridge's loop) go to the control one
+    graph["containers"] = {"control": graph.get("containers", {}).get("rig", {})}
     path = tmp / "virtual_two_processes.yaml"
     path.write_text(yaml.safe_dump(graph))
     return path

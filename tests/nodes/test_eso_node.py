@@ -295,6 +295,7 @@ def test_in_a_container_with_its_plant_the_observer_takes_no_sample_from_another
     node = ros.make(EsoNode)
     estimates = ros.recorder(EsoEstimate, "eso/estimate")
     ros.container([plant, node])
+    rosout = ros.rosout()
     second = ros.publisher(JointState, "joint_states")
     ros.wait_for(lambda: node._state_sub.get_publisher_count() == 2 and estimates.sub.get_publisher_count()
                  and second.get_subscription_count() >= 1, what="the eso matched both publishers")
@@ -309,3 +310,6 @@ def test_in_a_container_with_its_plant_the_observer_takes_no_sample_from_another
         assert to_ns(est.header.stamp) == k * 1_000_000
         assert (est.x1_hat, est.x2_hat, est.f_hat) == core.update(1e-3 * k, 0.1)
     assert node.rejected == 6
+    # the warning says what happens here, not the gate's rule for samples from elsewhere
+    said = ros.wait_for(lambda: [m.msg for m in rosout.snapshot() if "2 publishers" in m.msg])
+    assert "only this process's plant is taken" in said[0]

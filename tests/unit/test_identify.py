@@ -13,6 +13,7 @@ import math
 
 import numpy as np
 import pytest
+import scipy.linalg
 
 from flexlink.cli.identify import graph_values
 from flexlink.hw.bridge import CORE_PARAMS
@@ -22,6 +23,7 @@ from flexlink.identify import report
 from flexlink.identify.design import MIN_MARGIN, design
 from flexlink.identify.fit import FREE, arm_model, derived, identify
 from flexlink.identify.record import IdentifyError, from_status, read_record
+from flexlink.identify.subspace import modes_of, subspace_modes
 from flexlink.params import validate
 from flexlink.trajectory import make_trajectory
 
@@ -120,6 +122,24 @@ def test_the_params_file_carries_the_rig_to_the_bridge_and_every_control_node(id
     assert out["controller"]["ros__parameters"]["kf"] == designed.controller["kf"]
     assert "first clamped mode" in report.text(identified)
     assert report.as_json(identified)["parameters"]["b"]["value"] == b
+
+
+def test_a_subspace_fit_of_the_same_record_finds_the_identified_models_modes(identified):
+    # N4SID knows nothing of the arm: its modes agreeing with the grey box's is an independent check
+    rows = report.crosscheck_rows(identified, subspace_modes(identified.records[0]))
+    assert len(rows) == 2  # the two modes of the linearised rig, the hub free on its motor
+    for ours, theirs in rows:
+        assert theirs is not None
+        assert theirs.frequency == pytest.approx(ours.frequency, rel=0.02)
+        assert theirs.zeta == pytest.approx(ours.zeta, abs=0.02)
+    assert "N4SID" in report.crosscheck_text(rows)
+
+
+def test_the_modes_of_a_sampled_oscillator_are_its_frequency_and_damping():
+    wn, zeta, h = 2 * math.pi * 3.0, 0.02, 1e-3
+    A = np.array([[0.0, 1.0], [-wn**2, -2 * zeta * wn]])
+    (mode,) = modes_of(scipy.linalg.expm(A * h), h)
+    assert mode.frequency == pytest.approx(3.0, rel=1e-9) and mode.zeta == pytest.approx(zeta, rel=1e-9)
 
 
 def test_a_missed_sample_ran_with_the_voltage_held_and_has_no_measurement():

@@ -146,6 +146,10 @@ def _launch_progress(status: StatusLine, duration: float | None, tap: Path | Non
     return Ticker(status, tick, on_stop=reader.close)
 
 
+#: Why a recorded topic may have had no message at all
+NOTHING = {"/parameter_events": "no parameter was set during the run"}
+
+
 def _close_recording(recorder: Any, mode: str | None = None) -> None:
     """Close the bag and print, per topic, what arrived against one message per sample (see recorder); what
     "missing" means depends on the run's ``mode`` (None: a recording of whatever runs)."""
@@ -157,6 +161,8 @@ def _close_recording(recorder: Any, mode: str | None = None) -> None:
         short = max(0, expected - received) if expected is not None else 0
         missing += short
         versus = f" of {expected} expected, {short} missing" if expected is not None else ""
+        if not received and expected is None:  # a topic's connection is written with its first message
+            versus = f"  ({NOTHING.get(topic, 'nothing arrived')}: not in the bag)"
         print(f"  {topic:<28} {received:>8}{versus}", file=sys.stderr)
     meaning = {"lockstep": "every sample is answered in lockstep: any missing one was lost",
                "realtime": "in realtime, samples the loop did not answer in time count too (the plant's "

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -43,6 +44,7 @@ def cmd_identify(args: argparse.Namespace) -> int:
     from flexlink.identify.design import design, design_text
     from flexlink.identify.fit import identify
     from flexlink.identify.record import read_record
+    from flexlink.identify.subspace import subspace_modes
     from flexlink.provenance import calibration_s, provenance
 
     bags = [a for a in args.inputs if "=" not in a]
@@ -57,13 +59,16 @@ def cmd_identify(args: argparse.Namespace) -> int:
               file=sys.stderr)
     res = identify(records, start)
     gains = design(res, graph.get("eso", {}), graph.get("controller", {}), report.b_bracket(res))
+    rows = report.crosscheck_rows(res, subspace_modes(records[0]))
+    crosscheck = report.crosscheck_text(rows)
     made = provenance((before, calibration_s()))
     if args.json:
-        print(json.dumps({**report.as_json(res), "design": report.design_json(gains)}))
+        print(json.dumps({**report.as_json(res), "design": report.design_json(gains),
+                          "crosscheck": [[asdict(m), asdict(s) if s else None] for m, s in rows]}))
     else:
-        print(report.text(res) + "\n" + design_text(gains))
+        print(report.text(res) + "\n" + crosscheck + "\n" + design_text(gains))
     if args.report is not None:
-        print(f"wrote {report.write_report(res, gains, args.report, made)}", file=sys.stderr)
+        print(f"wrote {report.write_report(res, gains, crosscheck, args.report, made)}", file=sys.stderr)
     if not gains.certified:
         print("identify: the designed gains are not certified over the identification's uncertainty: no "
               "params file written", file=sys.stderr)

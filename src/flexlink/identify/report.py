@@ -12,6 +12,7 @@ import numpy as np
 
 from flexlink.identify.design import Design, design_text
 from flexlink.identify.fit import FREE, Identification, linear_system, respond
+from flexlink.identify.subspace import Mode, modes_of
 from flexlink.model.arm import ARM_PARAMS
 
 UNITS = {"EI": "N m^2", "zeta": "-", "I_M": "kg m^2", "Mc": "kg", "Beq": "N m s/rad",
@@ -50,6 +51,25 @@ def text(res: Identification) -> str:
         lines.append(f"| {label} | {UNITS[name]} | {start:.5g} | {value:.5g} | {sigma:.2g} | {change} |")
     lines.append(f"\nreduced chi^2 {res.chi2:.3f}; {res.evaluations} model runs. The sigmas are the fit's "
                  "(measurement noise only): model error is not in them.")
+    return "\n".join(lines)
+
+
+def crosscheck_rows(res: Identification, subspace: list[Mode]) -> list[tuple[Mode, Mode | None]]:
+    """Each mode of the identified model (linearised, the hub free on its motor) with the subspace fit's
+    nearest in frequency."""
+    Ad, _, _ = linear_system(res.params, res.records[0].h)
+    ours = modes_of(Ad, res.records[0].h)
+    return [(m, min(subspace, key=lambda s: abs(s.frequency - m.frequency)) if subspace else None)
+            for m in ours]
+
+
+def crosscheck_text(rows: list[tuple[Mode, Mode | None]]) -> str:
+    lines = ["", "cross-check: the rig's modes (hub free on its motor), identified model against an N4SID "
+             "fit of voltage -> gauge (flexlink.identify.subspace)",
+             "| mode | identified Hz | zeta | N4SID Hz | zeta |", "|---|---|---|---|---|"]
+    for i, (m, s) in enumerate(rows, 1):
+        other = f"{s.frequency:.4g} | {s.zeta:.3g}" if s is not None else "- | -"
+        lines.append(f"| {i} | {m.frequency:.4g} | {m.zeta:.3g} | {other} |")
     return "\n".join(lines)
 
 
@@ -105,7 +125,8 @@ def design_json(d: Design) -> dict[str, Any]:
             "graph_gains": asdict(d.shipped)}
 
 
-def write_report(res: Identification, design: Design, directory: Path, provenance: str) -> Path:
+def write_report(res: Identification, design: Design, crosscheck: str, directory: Path, provenance: str
+                 ) -> Path:
     """DIR/report.md, DIR/identify_time.png and DIR/identify_frequency.png."""
     import scipy.signal
 
@@ -158,7 +179,7 @@ def write_report(res: Identification, design: Design, directory: Path, provenanc
     plt.close(fig)
     report = directory / "report.md"
     report.write_text("\n".join([
-        "# Identification", "", provenance, "", text(res), design_text(design), "",
+        "# Identification", "", provenance, "", text(res), crosscheck, design_text(design), "",
         "![measured and predicted](identify_time.png)", "",
         "![frequency response](identify_frequency.png)", ""]))
     return report
