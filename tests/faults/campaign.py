@@ -331,6 +331,8 @@ def _stop_case(mode: str, layout: str, target: str, seconds: float) -> Outcome:
     error, not a deadline rate: it does not depend on the machine's hour."""
     run_s = STOP_RUN_S[seconds] if mode == "realtime" else 24  # lockstep: time stops with the process
     graph = ("sim_robust_adrc", "--mode", mode, "--layout", layout, "--duration", str(run_s))
+    if mode == "realtime" and layout == "processes":
+        graph += ("--params-file", str(processes_rate()))
     # realtime: a quiet run of its own, just before (a pair), for the hour's speed swings within a campaign;
     # lockstep runs are the same at any hour
     paired = quiet_run(graph) if mode == "realtime" else None
@@ -378,6 +380,24 @@ def _stop_case(mode: str, layout: str, target: str, seconds: float) -> Outcome:
                        judged=ok or paired.holds)
 
 
+#: The control period of a process per node in realtime stop cases [s]: 250 Hz. At 1 kHz that layout
+#: holds its loop only on a quiet machine (lockstep 0.7-0.94x real time, 2 cores): its quiet runs missed
+#: most deadlines and the cases could not be judged. What they judge, the recovery of each node's stop,
+#: is the same at any rate the layout holds; the default set is certified at 4 ms (delay margin 2 samples).
+PROCESSES_H = 0.004
+_RATE: dict[str, Path] = {}
+
+
+def processes_rate() -> Path:
+    """A params file (written once per campaign) running the sim graph's plant and ESO at PROCESSES_H."""
+    if "file" not in _RATE:
+        path = Path(tempfile.mkdtemp(prefix="faults_rate_")) / "rate.yaml"
+        path.write_text(f"plant:\n  ros__parameters: {{h: {PROCESSES_H}}}\n"
+                        f"eso:\n  ros__parameters: {{h: {PROCESSES_H}}}\n")
+        _RATE["file"] = path
+    return _RATE["file"]
+
+
 _STOP_EXPECTED = {
     ("realtime", "plant"): "no samples while stopped; on SIGCONT the plant integrates the stopped time with "
     "the motor brake (its command timed out); tracking recovers; run completes (exit 0)",
@@ -398,8 +418,10 @@ for _mode in ("realtime", "lockstep"):
                 (_mode, _target), "time stops with the stopped process and resumes; run completes (exit 0)")
             _expect += f"; q_r RMSE over the final 5 s <= {TRACKING_GOAL * 1e3:g} mrad" + (
                 " and within 2x of the run without the fault" if _mode == "lockstep" else "")
+            _rate = f" ({1 / PROCESSES_H:g} Hz)" if (_mode, _layout) == ("realtime", "processes") else ""
             for _t in (0.05, 0.5, 5.0):
-                case("processes", f"sim {_mode}, {_layout}: {_what} SIGSTOPped {_t * 1e3:g} ms", _expect)(
+                case("processes", f"sim {_mode}, {_layout}{_rate}: {_what} SIGSTOPped {_t * 1e3:g} ms",
+                     _expect)(
                     lambda m=_mode, la=_layout, n=_target, t=_t: _stop_case(m, la, n, t)
                 )
 
