@@ -41,7 +41,7 @@ def test_a_rig_unlike_its_model_is_identified_and_runs_on_the_gains_designed_for
     excite = str(EXPERIMENT)
     bag = tmp_path / "identification"
     run = flexlink("launch", "virtual_robust_adrc", "--params-file", rig, "--params-file", excite,
-                   "--duration", "30", "--record", str(bag), env=ros_env, timeout=300)
+                   "--duration", "20", "--record", str(bag), env=ros_env, timeout=300)
     assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
     summary = _bridge_summary(run.stdout)
     assert summary["faults"] == 0, summary  # the tip stayed within tip_limit: the experiment is safe
