@@ -169,3 +169,25 @@ def test_container_settings_reach_the_container_command_line(tmp_path):
                    "container": "c"}],
         "containers": {"c": {"thread_priority": 40, "cpu_affinity": "0", "lock_memory": True}}}))
     assert graph.containers["c"].as_args() == ["--thread-priority=40", "--cpu-affinity=0", "--lock-memory"]
+
+
+def test_params_files_lay_over_the_graphs_parameters_in_order_and_refuse_unknown_nodes(tmp_path):
+    from flexlink.ros.tools.launcher import GraphError, with_params_files
+
+    graph = load_graph("virtual_robust_adrc")
+    first, second = tmp_path / "a.yaml", tmp_path / "b.yaml"
+    first.write_text("controller:\n  ros__parameters: {kf: 20.0, Ks: 0.2}\n")
+    second.write_text("controller:\n  ros__parameters: {kf: 30.0}\ntrajectory:\n  ros__parameters: {}\n")
+    laid = with_params_files(graph, [first, second])
+    controller = laid.parameters["controller"]["ros__parameters"]
+    assert (controller["kf"], controller["Ks"]) == (30.0, 0.2)  # the later file wins, the rest is kept
+    assert controller["law"] == graph.parameters["controller"]["ros__parameters"]["law"]
+    assert graph.parameters["controller"]["ros__parameters"]["kf"] == 0.0  # the graph itself unchanged
+    typo = tmp_path / "typo.yaml"
+    typo.write_text("contoller:\n  ros__parameters: {kf: 20.0}\n")
+    with pytest.raises(GraphError, match="contoller not in the graph"):
+        with_params_files(graph, [typo])
+    flat = tmp_path / "flat.yaml"
+    flat.write_text("kf: 20.0\n")
+    with pytest.raises(GraphError, match="params-file format"):
+        with_params_files(graph, [flat])

@@ -34,6 +34,7 @@ import scipy.optimize
 from numpy.typing import NDArray
 
 from flexlink.errors import ModelError, ParameterError
+from flexlink.hw.board import ADC_RANGE, DAC_BITS
 from flexlink.hw.rig import gauge_row
 from flexlink.identify.record import IdentifyError, Record
 from flexlink.model.arm import ARM_PARAMS, ArmModel, ArmParameters, zoh
@@ -227,7 +228,7 @@ def identify(records: Sequence[Record], start: Mapping[str, float]) -> Identific
     if len({r.h for r in records}) > 1:
         raise IdentifyError("identify: the records have different board periods")
     for r in records:
-        check_excitation(r, 20.0 / 2**16)
+        check_excitation(r, 2 * ADC_RANGE / 2**DAC_BITS)  # the board's ADC step, its DAC's bits
     problem = _Problem(records, start)
     low, high = problem.bounds()
     nfree = len(FREE)
@@ -321,7 +322,7 @@ def _check_fit(result: Identification) -> None:
         if hub.rms > MAX_HUB_NOISE * step / math.sqrt(12.0) or gauge.unexplained > MAX_GAUGE_UNEXPLAINED:
             raise IdentifyError(
                 f"{r.name}: the model does not describe this record: the hub angle is off by "
-                f"{hub.rms / step:.3g} encoder steps rms (at most {MAX_HUB_NOISE * 0.289:.2g}: the "
+                f"{hub.rms / step:.3g} encoder steps rms (at most {MAX_HUB_NOISE / math.sqrt(12.0):.2g}: the "
                 f"quantisation's {MAX_HUB_NOISE:g} times), the gauge leaves {100 * gauge.unexplained:.3g} % "
                 f"of its variation unexplained (at most {100 * MAX_GAUGE_UNEXPLAINED:g} %). Another arm "
                 "than L, rho and the payload given, a wiring change, a record that does not start at rest, "

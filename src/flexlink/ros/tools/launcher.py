@@ -163,9 +163,7 @@ def load_graph(graph: str) -> Graph:
     if plant not in names:
         raise GraphError(f"{path}: 'plant: {plant}' is not one of the nodes {names}")
     params = data.get("parameters") or {}
-    if not isinstance(params, dict) or not all(
-        isinstance(v, dict) and "ros__parameters" in v for v in params.values()
-    ):
+    if not _params_format(params):
         raise GraphError(
             f"{path}: 'parameters' must be in the params-file format ({{node: {{ros__parameters: {{...}}}}}})"
         )
@@ -186,6 +184,13 @@ def load_graph(graph: str) -> Graph:
     return Graph(path, tuple(nodes), plant, params, modes, settings)
 
 
+def _params_format(data: object) -> bool:
+    """Whether ``data`` is in the params-file format, {node: {ros__parameters: {...}}}."""
+    return isinstance(data, dict) and all(
+        isinstance(v, dict) and isinstance(v.get("ros__parameters") or {}, dict) and "ros__parameters" in v
+        for v in data.values())
+
+
 def with_params_files(graph: Graph, files: Sequence[str | Path]) -> Graph:
     """``graph`` with the parameters of each params file (``{node: {ros__parameters: {...}}}``, as the
     graph's own ``parameters``) laid over its own, a later file over an earlier one; a file naming a node
@@ -197,8 +202,7 @@ def with_params_files(graph: Graph, files: Sequence[str | Path]) -> Graph:
             data = yaml.safe_load(Path(file).read_text())
         except (OSError, yaml.YAMLError) as exc:
             raise GraphError(f"params file {file}: cannot read it: {exc}") from None
-        if not isinstance(data, dict) or not all(
-                isinstance(v, dict) and isinstance(v.get("ros__parameters"), dict) for v in data.values()):
+        if not _params_format(data):
             raise GraphError(f"params file {file}: must be in the params-file format "
                              "({node: {ros__parameters: {name: value, ...}}})")
         unknown = sorted(set(data) - set(names))
@@ -206,7 +210,7 @@ def with_params_files(graph: Graph, files: Sequence[str | Path]) -> Graph:
             raise GraphError(f"params file {file}: {', '.join(map(str, unknown))} not in the graph "
                              f"{graph.source.name} (its nodes: {', '.join(names)})")
         for node, values in data.items():
-            params.setdefault(node, {}).update(values["ros__parameters"])
+            params.setdefault(node, {}).update(values["ros__parameters"] or {})
     return replace(graph, parameters={name: {"ros__parameters": v} for name, v in params.items()})
 
 
