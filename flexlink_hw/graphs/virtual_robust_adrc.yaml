@@ -37,12 +37,25 @@ parameters:
   eso:
     ros__parameters:
       # the bridge's joint_states come from the modal observer; 100 rad/s keeps the encoder's
-      # quantisation (1.5 mrad) out of f_hat better than 250 on this rig. The paper's ESO, no modes' pull:
-      # the FLEXGAGE's coupling is not identified, and the rig's law is hub-only (kf 0)
-      observer_modes: 0
+      # quantisation (1.5 mrad) out of f_hat better than 250 on this rig. The observer computes mode 1's
+      # pull on the hub from the measured modal state along the FLEXGAGE's data-sheet model (model.*,
+      # flexlink.hw.rig.FLEXGAGE; the controller's is the same), designed for a link 20 % stiffer
+      # (pull_gain), and estimates only the rest in f_hat. With the controller's modal damping (kf) the
+      # certificate (flexlink stability, one sample of delay) finds this set stable on every rig of
+      # EI -25..+25 %, zeta 0.01..0.03, I_M -15..+15 %, payload 0..50 g (delay margin >= 7 samples,
+      # slowest decay 0.78 1/s); the paper's ESO under a hub-only law loses half of them.
+      # Commission a real rig with flexlink identify (flexlink_hw/README.md section 9).
+      observer_modes: 1
+      pull_gain: 1.2
       omega0: 100.0
       h: 0.001  # the published rate: the board's 1 kHz
       b0: 434.74  # b_hat = sqrt(b_min b_max) below; the FLEXGAGE model's b = 1/M_r* = 435
+      model.I_M: 0.00228
+      model.L: 0.419
+      model.rho: 0.155
+      model.EI: 0.186
+      model.Mc: 0.0
+      model.zeta: 0.03
   controller:
     ros__parameters:
       law: robust_adrc
@@ -51,10 +64,14 @@ parameters:
       lambda: 20.0
       Ks: 1.0
       phi: 0.05  # boundary layer: sign(s) chatters through the encoder's quantisation
-      # hub-only here: modal damping acts along the controller's model.* coupling, which is the Table I
-      # arm's until the FLEXGAGE's is set (flexlink_hw/README.md, rig model identification)
-      kf: 0.0
+      kf: 30.0  # 1/s: modal damping along model.* (the loop's slowest decay 3.7 1/s; 0.6 without)
       torque_limit: 0.7  # N m, about 5.5 V at rest: inside the bridge's 6 V voltage_limit
+      model.I_M: 0.00228  # the eso's model, the FLEXGAGE data sheet
+      model.L: 0.419
+      model.rho: 0.155
+      model.EI: 0.186
+      model.Mc: 0.0
+      model.zeta: 0.03
   trajectory:
     ros__parameters:
       t0: 3.0  # the move starts 3 s after the first sample: node start-up on a loaded machine took

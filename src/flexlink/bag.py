@@ -35,6 +35,14 @@ GRAPH_TOPICS: dict[str, str] = {
     "diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
     "hardware_bridge/status": "flexlink_msgs/msg/BridgeStatus",
 }
+#: The per-sample graph topics a node of each executable publishes (whatever the node's name).
+PUBLISHED_BY: dict[str, tuple[str, ...]] = {
+    "plant": ("joint_states", "/clock", "diagnostics"),
+    "hardware_bridge": ("joint_states", "hardware_bridge/status"),
+    "eso": ("eso/estimate",),
+    "controller": ("torque_command", "controller/status"),
+    "trajectory": ("reference",),
+}
 #: Published by only one kind of plant: a recording of the other kind leaves them out.
 SIM_ONLY, RIG_ONLY = ("/clock",), ("hardware_bridge/status",)
 

@@ -111,3 +111,37 @@ def test_every_recorded_message_comes_back_whole_even_when_its_strings_change(ro
         assert {r.generation for r in reader.poll("/controller/status")} == set()  # read once
     finally:
         reader.close()
+
+
+def test_the_run_monitor_on_the_tap_gets_every_sample_without_a_dds_reader(ros, tmp_path):
+    """`launch --metrics` with the graph's nodes in the launch: the monitor reads joint_states and reference
+    from the tap (the loop's process writes no DDS copy for it) and its Table V metrics are those of what
+    was published."""
+    import numpy as np
+
+    from flexlink import metrics
+    from flexlink.ros.tools.monitor import TapMonitor
+
+    path = create(tapped_topics(GRAPH_TOPICS), directory=str(tmp_path))
+    node = Node("tapped_loop", context=ros.context)
+    states = node.create_publisher(JointState, "joint_states", 10)
+    refs = node.create_publisher(Reference, "reference", 10)
+    ros.add(node)
+    attach([node], str(path))
+    monitor = TapMonitor(str(path), "/joint_states", "/reference")
+    try:
+        n = 5 * BATCH
+        q = [(0.01 * k + 1e-3 * math.sin(k), 1e-4 * k, 0.0) for k in range(n)]
+        for k in range(n):
+            ns = 1_000_000 * k
+            states.publish(joint_state(ns, ["hub", "mode1", "mode2"], q[k], [0.0] * 3, 0.0))
+            refs.publish(Reference(header=header(ns), position=0.01 * k))
+        assert states.get_subscription_count() == 0  # nothing over DDS
+        ros.wait_for(lambda: len(monitor.samples.states) == n and len(monitor.samples.references) == n,
+                     what="every tapped sample in the monitor")
+        table, counts = monitor.samples.table()
+        assert counts == {"joint_states": n, "reference": n, "aligned": n} and monitor.lost == 0
+        t = np.arange(n) * 1e-3
+        assert table == metrics.table_v(t, 0.01 * np.arange(n), np.array(q))
+    finally:
+        monitor.close()

@@ -4,9 +4,9 @@ graph run again with the parameter file it wrote. The board is emulated (flexlin
 here is a hardware test.
 
 The true rig differs from the model as the issue chooses: EI -25 %, zeta 0.01 instead of 0.03, I_M +15 %,
-Beq x3, a 20 g payload. Under the shipped hub-only gains its first mode is unstable (the certificate says
-so; a 25 s run rings up into a 24 mm limit cycle at 1.5 Hz), so the rerun shows the designed set damping
-what the shipped one cannot.
+Beq x3, a 20 g payload. A hub-only law loses its first mode (a 25 s run rings up into a 24 mm limit cycle
+at 1.5 Hz); the shipped graph's gains, which believe the data sheet, and the designed set hold it
+(tests/unit/test_rig_gains.py certifies the shipped ones on a box of such rigs).
 """
 
 from __future__ import annotations
@@ -60,7 +60,7 @@ def test_a_rig_unlike_its_model_is_identified_and_runs_on_the_gains_designed_for
     assert got["gauge_m_per_volt"] == pytest.approx(true["gauge_m_per_volt"], rel=0.02)
     design = out["design"]
     assert design["certified"] and design["controller"]["kf"] > 0 and design["eso"]["observer_modes"] == 1
-    assert not design["graph_gains"]["stable"]  # the shipped hub-only set loses this rig's first mode
+    assert design["graph_gains"]["stable"]  # the shipped set, believing the data sheet, holds this rig too
 
     # the default move on the same rig with the identified parameters laid over the graph's
     bag2 = tmp_path / "commissioned"
@@ -71,8 +71,8 @@ def test_a_rig_unlike_its_model_is_identified_and_runs_on_the_gains_designed_for
     data = load_run(bag2)
     t = data.t - data.t[data.reference.present][0]
     after = t >= 10.0  # 2 s after the move (0 -> pi/4 rad in 5 s from t0 = 3 s)
-    # the shipped set rings this link up to 24 mm; designed, what is left is the encoder's count hunting
-    # (about 1 mm peaks of q_f1 at 2.9 Hz, hub within 2 counts)
+    # a hub-only law rings this link up to 24 mm; designed, what is left is the encoder's count hunting
+    # (peaks of q_f1 of 1.3 mm, hub within 2 counts)
     assert np.max(np.abs(data.q[after, 1])) < 4e-3
     assert abs(data.q[after, 0][-1] - np.pi / 4) < 0.01
 

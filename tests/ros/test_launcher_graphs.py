@@ -176,13 +176,14 @@ def test_params_files_lay_over_the_graphs_parameters_in_order_and_refuse_unknown
 
     graph = load_graph("virtual_robust_adrc")
     first, second = tmp_path / "a.yaml", tmp_path / "b.yaml"
+    shipped = graph.parameters["controller"]["ros__parameters"]["kf"]
     first.write_text("controller:\n  ros__parameters: {kf: 20.0, Ks: 0.2}\n")
-    second.write_text("controller:\n  ros__parameters: {kf: 30.0}\ntrajectory:\n  ros__parameters: {}\n")
+    second.write_text("controller:\n  ros__parameters: {kf: 40.0}\ntrajectory:\n  ros__parameters: {}\n")
     laid = with_params_files(graph, [first, second])
     controller = laid.parameters["controller"]["ros__parameters"]
-    assert (controller["kf"], controller["Ks"]) == (30.0, 0.2)  # the later file wins, the rest is kept
+    assert (controller["kf"], controller["Ks"]) == (40.0, 0.2)  # the later file wins, the rest is kept
     assert controller["law"] == graph.parameters["controller"]["ros__parameters"]["law"]
-    assert graph.parameters["controller"]["ros__parameters"]["kf"] == 0.0  # the graph itself unchanged
+    assert shipped not in (20.0, 40.0) and graph.parameters["controller"]["ros__parameters"]["kf"] == shipped
     typo = tmp_path / "typo.yaml"
     typo.write_text("contoller:\n  ros__parameters: {kf: 20.0}\n")
     with pytest.raises(GraphError, match="contoller not in the graph"):

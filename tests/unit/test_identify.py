@@ -20,7 +20,7 @@ from flexlink.hw.bridge import CORE_PARAMS
 from flexlink.hw.rig import C1_SRV02, C2_SRV02, FLEXGAGE, INCH
 from flexlink.hw.virtual import VirtualBoard
 from flexlink.identify import report
-from flexlink.identify.design import MIN_MARGIN, design
+from flexlink.identify.design import KF_GRID, MIN_MARGIN, PULL_GRID, design
 from flexlink.identify.fit import FREE, arm_model, derived, identify
 from flexlink.identify.record import IdentifyError, from_status, read_record
 from flexlink.identify.subspace import modes_of, subspace_modes
@@ -95,15 +95,20 @@ def designed(identified):
     return design(identified, graph["eso"], graph["controller"], report.b_bracket(identified))
 
 
-def test_the_design_damps_the_first_mode_the_shipped_gains_lose_and_is_certified(designed):
-    # the certificate on the identified arm (delay 1 sample: the rig's): the shipped hub-only set
-    # (observer_modes 0, kf 0, Ks 1) has a growing first mode on this lightly damped, loaded link
-    assert not designed.shipped.stable and designed.shipped.decay < 0
-    chosen = next(c for c in designed.candidates if c.kf == designed.controller["kf"])
+def test_the_design_damps_the_first_mode_fastest_of_its_grid_and_is_certified(designed):
+    # the certificate on the identified arm (delay 1 sample: the rig's)
+    chosen = next(c for c in designed.candidates
+                  if (c.pull_gain, c.kf) == (designed.eso["pull_gain"], designed.controller["kf"]))
     assert chosen.kf > 0 and chosen.margin >= MIN_MARGIN
     assert chosen.decay == max(c.decay for c in designed.candidates if c.stable and c.margin >= MIN_MARGIN)
+    assert len(designed.candidates) == len(PULL_GRID) * len(KF_GRID)
     assert designed.corners == 2 ** len(FREE) and designed.certified
-    assert designed.eso["observer_modes"] == 1 and designed.eso["pull_gain"] == 1.0
+    assert designed.eso["observer_modes"] == 1
+    # on this rig a pull above the identified model's own damps mode 1 faster (design's docstring)
+    same_kf = {c.pull_gain: c.decay for c in designed.candidates if c.kf == 30.0}
+    assert same_kf[1.0] < same_kf[1.2] < same_kf[1.5]
+    # the graph's own set (the data sheet's model, modal damping) holds this rig too
+    assert designed.shipped.stable and designed.shipped.margin >= MIN_MARGIN
 
 
 def test_the_params_file_carries_the_rig_to_the_bridge_and_every_control_node(identified, designed):

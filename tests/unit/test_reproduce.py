@@ -10,6 +10,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 import flexlink
@@ -150,3 +151,21 @@ def test_a_text_table_keeps_its_lines_within_the_width_and_a_table_gets_its_own_
     table5 = rp.Reproduction(("table5",), {}, [], 0.0)
     sources = {v.source for v in table5.verdicts() if v.verdict == "contradiction"}
     assert sources == {"Table V"} and len(rp.paper_contradictions()) > 2  # not the other tables' (II-IV, VI)
+
+
+def test_a_rig_runs_row_shows_what_it_asks_of_the_motor():
+    from flexlink.reproduce.runs import GraphRun, torque_figures
+    from flexlink.reproduce.tables import graph_table
+
+    tau = np.array([0.0, 0.1, 0.1, 0.0, math.nan])  # a NaN (a sample without a command) is left out
+    got = torque_figures(tau, 1e-3)
+    # changes 0.1, 0, -0.1: RMS sqrt(0.02 / 3); the chatter window (2 s) spans the whole run: mean 0.2 / 3
+    assert got == pytest.approx({"step_rms": math.sqrt(0.02 / 3), "chatter": 0.2 / 3, "max_abs": 0.1})
+    metric = {"MAE": 1e-3, "RMSE": 5e-4, "SSE": 1e-5}
+    g = GraphRun("virtual rig, default virtual rig set", "flexlink launch virtual_robust_adrc", {},
+                 metrics={"q_r": metric, "q_f1": metric}, extra={"torque": got})
+    lockstep = GraphRun("lockstep graph, robust ADRC, default set", "flexlink launch sim_robust_adrc", {},
+                        metrics={"q_r": metric, "q_f1": metric})
+    _, header, rows = graph_table([lockstep, g], None)
+    step = header.index("torque change per sample, RMS (N m)")
+    assert rows[1][step] == _cell(math.sqrt(0.02 / 3)) and rows[0][step] == "-"  # no bag, no figure

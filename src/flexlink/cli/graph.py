@@ -36,16 +36,21 @@ def cmd_launch(args: argparse.Namespace) -> int:
     extra, env, tap = {}, {}, None
     status = StatusLine("launch")
     simulated = any(n.name == graph.plant and n.package == "flexlink_sim" for n in graph.nodes)
+    only = [n for n in (args.only or "").split(",") if n]
     # the per-sample topics its observers read reach them through shared memory (flexlink.tap): a DDS
     # reader in another process would cost the loop a delivery each sample; the progress line's simulated
-    # time is the newest joint_states stamp there (no DDS reader that a short run ends before discovering)
+    # time is the newest joint_states stamp there (no DDS reader that a short run ends before discovering).
+    # Only what this launch's nodes publish: with --only, another host's topics come over DDS
     tapped: dict[str, str] = {}
-    if args.record is not None or args.view:
-        from flexlink.bag import GRAPH_TOPICS, plant_topics
+    if args.record is not None or args.view or args.metrics:
+        from flexlink.bag import GRAPH_TOPICS, PUBLISHED_BY, plant_topics
         from flexlink.ros.tap import RECORDED_ROLES, TAPPED_ROLES, tapped_topics
 
+        here = {role for n in graph.nodes if not only or n.name in only
+                for role in PUBLISHED_BY.get(n.executable, ())}
+        roles = RECORDED_ROLES if args.record is not None else TAPPED_ROLES
         tapped = tapped_topics(plant_topics(simulated) if args.record is not None else GRAPH_TOPICS,
-                               RECORDED_ROLES if args.record is not None else TAPPED_ROLES)
+                               [r for r in roles if r in here])
     if status.active and mode == "lockstep" and simulated:
         tapped.setdefault(PROGRESS_TOPIC, "sensor_msgs/msg/JointState")
     if tapped:
@@ -54,9 +59,12 @@ def cmd_launch(args: argparse.Namespace) -> int:
         tap = create(tapped)
         env[TAP_ENV] = str(tap)
     if args.metrics:
-        from flexlink.ros.tools.monitor import RunMonitor
+        from flexlink.ros.tools.monitor import RunMonitor, TapMonitor
 
-        monitor = RunMonitor()  # subscribes before the nodes start, so the plant sees it when it waits
+        if {"/joint_states", "/reference"} <= set(tapped):
+            monitor = TapMonitor(str(tap), "/joint_states", "/reference")
+        else:  # subscribes before the nodes start, so the plant sees it when it waits
+            monitor = RunMonitor()
     if args.record is not None:
         from flexlink.bag import SYSTEM_TOPICS
         from flexlink.ros.tools.recorder import Recorder
@@ -69,9 +77,8 @@ def cmd_launch(args: argparse.Namespace) -> int:
                          "--plant", graph.plant]
     ticker = None
     try:
-        observers = int(monitor is not None) + int(recorder is not None)
+        observers = (monitor.observers if monitor is not None else 0) + int(recorder is not None)
         clock_observers = int(simulated and recorder is not None and recorder.hears_over_dds("/clock"))
-        only = [n for n in (args.only or "").split(",") if n]
         ticker = _launch_progress(status, args.duration, tap if mode == "lockstep" and simulated else None)
         with Launch(graph, mode, args.duration, observers=observers, clock_observers=clock_observers,
                     layout=args.layout, only=only,
@@ -105,8 +112,8 @@ def cmd_launch(args: argparse.Namespace) -> int:
 
 def _print_metrics(monitor: Any, graph: str, mode: str, as_json: bool) -> None:
     """``launch --metrics``: the run's Table V metrics from what the run monitor received."""
-    monitor.settle()
-    table, counts = monitor.table()
+    monitor.samples.settle()
+    table, counts = monitor.samples.table()
     if as_json:
         out = {"graph": graph, "mode": mode, "metrics": table, "samples": counts}
         print(json.dumps(out, default=jsonable))

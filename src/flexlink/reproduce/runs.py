@@ -198,6 +198,7 @@ def lockstep_check(duration: float = 10.0) -> GraphRun:
 
 #: Section 5's experiment: the paper's parameters on the virtual FLEXGAGE rig (its b = 435), relay law
 FIG12_PAPER = {"epsilon": 0.8, "b_min": 5e-3, "b_max": 10.0, "lambda": 0.2, "Ks": 0.04, "phi": 0.0, "kf": 0.0}
+RIG_H = 1e-3  # s: the virtual rig's sample period (its board's 1 kHz, publish_every 1)
 
 
 def fig12(duration: float = 12.0) -> list[GraphRun]:
@@ -231,16 +232,25 @@ def fig12(duration: float = 12.0) -> list[GraphRun]:
             args = ["--duration", f"{duration:g}", "--record", str(bag)]
             result, g.error = _launch(path, args, timeout=120 + duration)
             if result is not None:
+                from flexlink.analysis.load import load_run
+
                 g.metrics = result["metrics"]
-                g.extra["series"] = _bag_series(bag)
+                run = load_run(bag)
+                g.extra["series"] = _bag_series(run)
+                g.extra["torque"] = torque_figures(run.tau[run.aligned], RIG_H)
             runs.append(g)
     return runs
 
 
-def _bag_series(bag: Path) -> dict[str, list[float]]:
-    from flexlink.analysis.load import load_run
+def torque_figures(tau: np.ndarray, h: float) -> dict[str, float]:
+    """What a run asks of the motor, per sample of ``h`` [s]: the torque change per sample, RMS over the
+    run (``step_rms``) and its mean absolute value at rest (``chatter``), the largest torque (N m)."""
+    tau = tau[np.isfinite(tau)]
+    return {"step_rms": float(np.sqrt(np.mean(np.diff(tau) ** 2))), "chatter": chatter(tau, h),
+            "max_abs": float(np.max(np.abs(tau)))}
 
-    run = load_run(bag)
+
+def _bag_series(run: Any) -> dict[str, list[float]]:
     a = run.aligned
     step = 5  # 200 points per second
     return {

@@ -121,7 +121,8 @@ def graph_table(
     title = (
         "Graph runs (child `flexlink launch`): the lockstep check of Table V and Fig. 12 on the virtual rig"
     )
-    header = ["run", "q_r MAE", "q_r RMSE", "q_r SSE", "q_f1 RMSE", "note"]
+    header = ["run", "q_r MAE", "q_r RMSE", "q_r SSE", "q_f1 RMSE", "torque change per sample, RMS (N m)",
+              "chatter (N m)", "note"]
     rows = []
     if batch is not None:
         m = batch["metrics"]
@@ -132,13 +133,16 @@ def graph_table(
                 _cell(m["q_r"]["RMSE"]),
                 _cell(m["q_r"]["SSE"]),
                 _cell(m["q_f1"]["RMSE"]),
+                "-",
+                _cell(batch["chatter_Nm"]),
                 "flexlink simulate",
             ]
         )
     for g in graph:
         if g.metrics is None:
-            rows.append([g.name, "-", "-", "-", "-", g.error])
+            rows.append([g.name, "-", "-", "-", "-", "-", "-", g.error])
             continue
+        torque = g.extra.get("torque")
         m = g.metrics
         note = g.command
         if batch is not None and g.name.startswith("lockstep"):
@@ -151,6 +155,8 @@ def graph_table(
                 _cell(m["q_r"]["RMSE"]),
                 _cell(m["q_r"]["SSE"]),
                 _cell(m["q_f1"]["RMSE"]),
+                _cell(torque["step_rms"]) if torque else "-",
+                _cell(torque["chatter"]) if torque else "-",
                 note,
             ]
         )

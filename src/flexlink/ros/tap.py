@@ -235,9 +235,9 @@ class TapReader:
         stream = self.tap.streams.get(topic)
         return (stream.lost if stream is not None else 0) + self._lost.get(topic, 0)
 
-    def cdrs(self, topic: str, records: Sequence[Record]) -> list[bytes]:
-        """What the publisher sent for each of ``records`` (from :meth:`poll`), serialized."""
-        out: list[bytes] = [b""] * len(records)
+    def _groups(self, topic: str, records: Sequence[Record]) -> Iterable[tuple[Any, list[int], dict]]:
+        """Per template of ``records``: its layout, the records' indices and their numeric fields as
+        columns by dotted path (a sequence field: one column per element)."""
         groups: dict[int, list[int]] = {}
         for i, r in enumerate(records):
             groups.setdefault(r.generation, []).append(i)
@@ -249,9 +249,23 @@ class TapReader:
                 n = leaf.count or 1
                 columns[leaf.path] = values[:, at] if leaf.count is None else values[:, at : at + n]
                 at += n
-            rows = layout.encode(columns, len(index))
-            for i, row in zip(index, rows, strict=True):
+            yield layout, index, columns
+
+    def cdrs(self, topic: str, records: Sequence[Record]) -> list[bytes]:
+        """What the publisher sent for each of ``records`` (from :meth:`poll`), serialized."""
+        out: list[bytes] = [b""] * len(records)
+        for layout, index, columns in self._groups(topic, records):
+            for i, row in zip(index, layout.encode(columns, len(index)), strict=True):
                 out[i] = row.tobytes()
+        return out
+
+    def field(self, topic: str, records: Sequence[Record], path: str) -> list[Any]:
+        """The numeric field ``path`` (dotted, e.g. 'position') of each of ``records``: a float, or an
+        array for a sequence field."""
+        out: list[Any] = [None] * len(records)
+        for _, index, columns in self._groups(topic, records):
+            for i, value in zip(index, columns[path], strict=True):
+                out[i] = value
         return out
 
     def message(self, topic: str, record: Record) -> Any:
