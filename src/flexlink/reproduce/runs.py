@@ -196,8 +196,10 @@ def lockstep_check(duration: float = 10.0) -> GraphRun:
     return g
 
 
-#: Section 5's experiment: the paper's parameters on the virtual FLEXGAGE rig (its b = 435), relay law
+#: Section 5's experiment: the paper's parameters on the virtual FLEXGAGE rig (its b = 435), relay law,
+#: on the paper's ESO (no modes' pull; the rig graph's omega0)
 FIG12_PAPER = {"epsilon": 0.8, "b_min": 5e-3, "b_max": 10.0, "lambda": 0.2, "Ks": 0.04, "phi": 0.0, "kf": 0.0}
+FIG12_PAPER_ESO = {"observer_modes": 0}
 RIG_H = 1e-3  # s: the virtual rig's sample period (its board's 1 kHz, publish_every 1)
 
 
@@ -216,14 +218,15 @@ def fig12(duration: float = 12.0) -> list[GraphRun]:
         paper = yaml.safe_load(source.read_text())
         paper["parameters"]["controller"]["ros__parameters"].update(FIG12_PAPER)
         eso = paper["parameters"]["eso"]["ros__parameters"]
-        eso["b0"] = b_hat(FIG12_PAPER["b_min"], FIG12_PAPER["b_max"])
+        eso.update(FIG12_PAPER_ESO, b0=b_hat(FIG12_PAPER["b_min"], FIG12_PAPER["b_max"]))
         sets = (("paper experiment set (Section 5)", paper), ("default virtual rig set", shipped))
         for name, graph in sets:
             path = Path(tmp) / f"fig12_{len(runs)}.yaml"
             bag = Path(tmp) / f"fig12_{len(runs)}_bag"
             path.write_text(yaml.safe_dump(graph))
             params = dict(graph["parameters"]["controller"]["ros__parameters"])
-            params["eso.b0"] = graph["parameters"]["eso"]["ros__parameters"]["b0"]
+            params.update({f"eso.{k}": graph["parameters"]["eso"]["ros__parameters"][k]
+                           for k in ("b0", "observer_modes")})
             g = GraphRun(
                 f"virtual rig, {name}",
                 f"flexlink launch virtual_robust_adrc --duration {duration:g} (controller as listed)",
