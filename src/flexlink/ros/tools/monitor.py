@@ -5,9 +5,8 @@ simulate`, with samples aligned by header stamp. Samples that never arrive are c
 
 Where the launch's own nodes publish both topics, :class:`TapMonitor` reads them from the launch's
 shared-memory sample tap (flexlink.tap), as the recorder does: a DDS reader in the launcher's process
-would cost the loop's process a delivery of each sample (on the virtual rig, `--metrics` over DDS took
-the container from 0-36 command timeouts in a 16 s run to 117-300, the hub off the move by up to
-0.4 rad). :class:`RunMonitor` subscribes over DDS: for a topic another host publishes (`--only`), or
+would cost the loop's process a delivery of each sample (on the virtual rig, 12-16 s runs had 0-39
+command timeouts without such a reader and 117-300 with it, the hub off the move by up to 0.4 rad). :class:`RunMonitor` subscribes over DDS: for a topic another host publishes (`--only`), or
 one its writer could not tap.
 """
 
