@@ -6,8 +6,9 @@ simulate`, with samples aligned by header stamp. Samples that never arrive are c
 Where the launch's own nodes publish both topics, :class:`TapMonitor` reads them from the launch's
 shared-memory sample tap (flexlink.tap), as the recorder does: a DDS reader in the launcher's process
 would cost the loop's process a delivery of each sample (on the virtual rig, 12-16 s runs had 0-39
-command timeouts without such a reader and 117-300 with it, the hub off the move by up to 0.4 rad). :class:`RunMonitor` subscribes over DDS: for a topic another host publishes (`--only`), or
-one its writer could not tap.
+command timeouts without such a reader and 117-300 with it, the hub off the move by up to 0.4 rad).
+:class:`RunMonitor` subscribes over DDS: for a topic another host publishes (`--only`), or one its writer
+could not tap.
 """
 
 from __future__ import annotations
