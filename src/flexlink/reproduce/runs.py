@@ -200,7 +200,6 @@ def lockstep_check(duration: float = 10.0) -> GraphRun:
 #: on the paper's ESO (no modes' pull; the rig graph's omega0)
 FIG12_PAPER = {"epsilon": 0.8, "b_min": 5e-3, "b_max": 10.0, "lambda": 0.2, "Ks": 0.04, "phi": 0.0, "kf": 0.0}
 FIG12_PAPER_ESO = {"observer_modes": 0}
-RIG_H = 1e-3  # s: the virtual rig's sample period (its board's 1 kHz, publish_every 1)
 
 
 def fig12(duration: float = 12.0) -> list[GraphRun]:
@@ -240,7 +239,8 @@ def fig12(duration: float = 12.0) -> list[GraphRun]:
                 g.metrics = result["metrics"]
                 run = load_run(bag)
                 g.extra["series"] = _bag_series(run)
-                g.extra["torque"] = torque_figures(run.tau[run.aligned], RIG_H)
+                g.extra["torque"] = torque_figures(run.tau[run.aligned],
+                                                   graph["parameters"]["eso"]["ros__parameters"]["h"])
             runs.append(g)
     return runs
 
