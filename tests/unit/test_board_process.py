@@ -8,6 +8,7 @@ import math
 import subprocess
 import sys
 import textwrap
+import time
 from dataclasses import asdict
 
 import pytest
@@ -68,6 +69,29 @@ def test_the_watchdog_expires_when_writes_stop_and_the_sample_says_so(remote):
         assert s.t < 1.0, "no watchdog expiry within 1 s of board time"
         s = remote.read()
     assert 0.012 <= s.t <= 0.012 + 0.05  # board time: counted by the board, the reader may have been late
+
+
+def test_a_hold_ends_at_its_sample_on_the_board_process_clock_however_late_the_reader(remote):
+    # the reader writes with a hold of 5 periods and then reads nothing for 30 ms (a starved bridge): the
+    # board process puts 0 V at the hold's sample itself, as an unpaced board given the same writes does
+    first = remote.read()
+    remote.write(2.0, hold=5)
+    time.sleep(0.03)  # the starved bridge: no read, no write for 30 ms
+    late = remote.read()
+    assert late.command_expired and late.missed >= 5
+    later = [remote.read() for _ in range(20)]
+    assert not any(s.command_expired for s in later)  # reported once
+    reference = VirtualBoard(**CONFIG, paced=False)
+    reference.start()
+    k0 = round(first.t / 1e-3)
+    for _ in range(k0):
+        reference.read()
+    reference.write(2.0, hold=5)
+    expected = [reference.read() for _ in range(round(later[-1].t / 1e-3) - k0)]
+    for s in (late, *later):
+        same = expected[round(s.t / 1e-3) - k0 - 1]
+        assert (s.encoder_counts, s.gauge_volts) == (same.encoder_counts, same.gauge_volts)
+    assert later[-1].encoder_counts > 0  # the hub moved under the held voltage
 
 
 def test_a_refused_configuration_fails_start_with_the_reason(capfd):

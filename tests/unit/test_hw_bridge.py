@@ -57,7 +57,7 @@ class FakeBoard:
         self.k += 1 + self.missed
         return BoardSample(self.k * H, 0, 0.0, self.missed, self.k == self.watchdog_at)
 
-    def write(self, volts: float) -> float:
+    def write(self, volts: float, hold: int | None = None) -> float:
         self.log.append(("write", volts))
         if self.fail_writes:
             raise BoardError("fake board: write failed")
@@ -218,6 +218,53 @@ def test_bridge_writes_zero_volts_within_timeout_plus_two_samples_when_commands_
         if k >= last + round(timeout / H) + 1:
             assert board.volts == 0.0 and frame.voltage_applied == 0.0
             assert frame.watchdog_expired and not frame.armed
+    bridge.close()
+
+
+def test_a_starved_bridge_still_leaves_the_motor_at_zero_volts_on_time_by_the_boards_hold(monkeypatch):
+    # the bridge's thread gets no CPU for 25 periods after the last command (a busy machine): the paced
+    # board's clock runs on, and the hold written with the last voltage puts 0 V at the sample a punctual
+    # bridge would have, timeout + at most 1 period after the command; the status says so
+    import flexlink.hw.virtual as virtual
+
+    class Clock:
+        now = 50.0
+
+        def __call__(self) -> float:
+            return self.now
+
+    def sleep(seconds: float) -> None:
+        clock.now += seconds
+
+    clock = Clock()
+    monkeypatch.setattr(virtual.time, "sleep", sleep)
+    timeout = 0.01
+    board = VirtualBoard(paced=True, clock=clock, gauge_noise=0.0)
+    bridge = bridge_on(board, Limits(command_timeout=timeout))
+    bridge.start()
+    volts = []  # the DAC's voltage over each board period, as the physics saw it
+    advance = board._plant.advance
+
+    def logged(tau: float) -> None:
+        volts.append(board.volts)
+        advance(tau)
+
+    monkeypatch.setattr(board._plant, "advance", logged)
+    for k in range(20):
+        bridge.command(0.05, k * H + 0.5 * H)  # between samples k and k + 1
+        if k == 0:
+            bridge.arm(0.5 * H, 1)
+        frame = bridge.step(clock.now - 50.0 + 1.4 * H)  # sample k + 1, decided 0.4 periods after it
+    clock.now += 25 * H  # starved: the board's clock runs 25 periods on
+    frame = bridge.step(clock.now - 50.0)
+    assert frame.sample.missed == 24 and frame.sample.command_expired
+    assert not frame.armed and frame.watchdog_expired and frame.voltage_applied == 0.0
+    # the last command came at 19.5 H and is stale 10 ms later: the periods from sample 30 on are at 0 V
+    # (where a punctual bridge's decision at 30.4 H would have put it), those before driven
+    assert all(v != 0.0 for v in volts[1:30]) and all(v == 0.0 for v in volts[30:])
+    # the age at 0 V: the age at the write (0.9 periods) plus the hold (10), the true 10.5 periods bounded
+    assert frame.command_age == pytest.approx(10.9 * H, abs=1e-12)
+    assert timeout < frame.command_age <= timeout + H
     bridge.close()
 
 

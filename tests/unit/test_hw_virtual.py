@@ -181,6 +181,25 @@ def test_board_watchdog_zeroes_the_output_once_when_not_written_in_time():
     assert not any(board.read().watchdog_expired for _ in range(40)) and board.volts != 0.0
 
 
+def test_a_writes_hold_sets_zero_volts_at_its_sample_and_a_write_before_it_renews_it():
+    board = started(gauge_noise=0.0)
+    board.read()  # sample 1
+    volts = board.write(2.0, hold=4)  # 0 V at sample 5 unless written again
+    seen = []
+    for _ in range(6):
+        seen.append((board.volts, board.read().command_expired))
+    # the periods from samples 1 to 4 driven, from sample 5 on at 0 V; the sample after says so, once
+    assert seen == [(volts, False)] * 4 + [(volts, True), (0.0, False)]
+    board.write(2.0, hold=2)  # at sample 7: due at 9
+    board.read()
+    board.write(2.0, hold=2)  # renewed at sample 8: due at 10
+    board.read()
+    assert board.volts == volts and not board.read().command_expired  # sample 10 read: period 9 driven
+    assert board.read().command_expired and board.volts == 0.0
+    board.write(1.0)  # no hold: the watchdog alone
+    assert not any(board.read().command_expired for _ in range(50)) and board.volts != 0.0
+
+
 class FakeClock:
     def __init__(self) -> None:
         self.now = 100.0

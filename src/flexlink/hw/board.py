@@ -8,8 +8,12 @@ Backends: :class:`flexlink.hw.virtual.VirtualBoard` (the rig emulated with the p
   the sample clock at 1/``period``; the encoder count is zero at start.
 - ``read()`` blocks until the next sample and returns it (a reader late by m periods gets the newest
   sample and ``missed = m - 1``; the samples it skipped are counted, never queued up).
-- ``write(volts)`` sets the analog output (clipped to the DAC range, quantised) and reloads the watchdog;
-  it returns the voltage the DAC actually outputs.
+- ``write(volts, hold=None)`` sets the analog output (clipped to the DAC range, quantised) and reloads the
+  watchdog; it returns the voltage the DAC actually outputs. ``hold`` (a whole number of periods) is the
+  command's expiry: the board itself sets 0 V at the sample ``hold`` periods after the last one read, unless
+  written again before, and the sample read next says so (``command_expired``). The expiry is thus timed
+  by the board's clock, not by the thread that writes: a bridge starved of the CPU for a while (a busy
+  machine) cannot keep a stale voltage on the motor. None: the output holds until the next write.
 - ``close()`` writes 0 V, stops the clock and the watchdog and releases the board; it is idempotent and
   must be called on every path (the bridge calls it from ``finally``).
 """
@@ -39,6 +43,7 @@ class BoardSample:
     gauge_volts: float
     missed: int = 0  # sample periods skipped since the previous read (the reader was late)
     watchdog_expired: bool = False  # the board watchdog zeroed the output since the previous read
+    command_expired: bool = False  # a write's hold ran out and the board set 0 V since the previous read
 
 
 def quantise(volts: float, full_scale: float = DAC_RANGE, bits: int = DAC_BITS) -> float:
@@ -57,6 +62,6 @@ class Board(Protocol):
 
     def read(self) -> BoardSample: ...
 
-    def write(self, volts: float) -> float: ...
+    def write(self, volts: float, hold: int | None = None) -> float: ...
 
     def close(self) -> None: ...

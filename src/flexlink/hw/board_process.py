@@ -8,10 +8,11 @@ clock on its monotonic clock (absolute deadlines), runs :class:`~flexlink.hw.vir
 physics one period per sample with the output held, and sends every sample; between samples it takes the
 bridge's writes. The watchdog counts the samples offered since the last write (:func:`serve`).
 
-Messages: a sample is ``SAMPLE`` (index k, encoder counts, gauge volts, watchdog expired since the last
-sample sent); a write is ``WRITE`` (volts); the board says ``READY`` once its physics is compiled. A
-reader late by m periods finds m + 1 samples queued and takes the newest (``missed`` = m, the flags of the
-skipped ones kept): the card's contract.
+Messages: a sample is ``SAMPLE`` (index k, encoder counts, gauge volts, watchdog expired and command expired
+since the last sample sent); a write is ``WRITE`` (volts, and the sample index at which its hold runs out,
+counted from the sample the bridge last read, whenever the write arrives; -1: none); the board says ``READY``
+once its physics is compiled. A reader late by m periods finds m + 1 samples queued and takes the newest
+(``missed`` = m, the flags of the skipped ones kept): the card's contract.
 
 The link closed: the board goes on with its output held until the watchdog expires (or at once if the
 output is 0 V), prints one line saying how long after the last write 0 V came (board time) and the longest
@@ -40,8 +41,9 @@ from flexlink.hw.board import DAC_RANGE, BoardError, BoardSample, quantise
 from flexlink.hw.virtual import VirtualBoard
 from flexlink.model.arm import ArmParameters
 
-SAMPLE = struct.Struct("<qqd?")  # k, encoder counts, gauge volts, watchdog expired
-WRITE = struct.Struct("<d")  # volts
+SAMPLE = struct.Struct("<qqd??")  # k, encoder counts, gauge volts, watchdog expired, command expired
+WRITE = struct.Struct("<dq")  # volts, sample index at which the hold runs out (NO_HOLD: none)
+NO_HOLD = -1
 READY = b"ready"
 START_TIMEOUT = 60.0  # s for the board process to import and compile its physics (a loaded machine)
 READ_TIMEOUT = 1.0  # s without a sample: the board process is gone or stalled
@@ -90,7 +92,7 @@ class RemoteBoard:
         data = sock.recv(SAMPLE.size)
         if not data:
             raise BoardError("virtual board process: the link closed (the board process ended)")
-        k, counts, gauge, expired = SAMPLE.unpack(data)
+        k, counts, gauge, expired, command_expired = SAMPLE.unpack(data)
         while True:  # the newest of those queued: a late reader skips, as on the card
             try:
                 data = sock.recv(SAMPLE.size, socket.MSG_DONTWAIT)
@@ -98,18 +100,18 @@ class RemoteBoard:
                 break
             if not data:
                 break  # the next read says the link closed
-            k, counts, gauge, flag = SAMPLE.unpack(data)
-            expired = expired or flag
+            k, counts, gauge, flag, command_flag = SAMPLE.unpack(data)
+            expired, command_expired = expired or flag, command_expired or command_flag
         missed, self._k = k - self._k - 1, k
-        return BoardSample(k * self.period, counts, gauge, missed, expired)
+        return BoardSample(k * self.period, counts, gauge, missed, expired, command_expired)
 
-    def write(self, volts: float) -> float:
+    def write(self, volts: float, hold: int | None = None) -> float:
         sock = self._link()
         if not math.isfinite(volts):
             raise BoardError(f"virtual board: refusing to write a non-finite voltage {volts!r}")
         out = quantise(volts, DAC_RANGE)
         try:
-            sock.send(WRITE.pack(out))
+            sock.send(WRITE.pack(out, NO_HOLD if hold is None else self._k + hold))
         except OSError as err:
             raise BoardError(f"virtual board process: the link failed ({err})") from None
         return out
@@ -121,7 +123,7 @@ class RemoteBoard:
         self._closed = True
         if self._sock is not None:
             try:
-                self._sock.send(WRITE.pack(0.0))
+                self._sock.send(WRITE.pack(0.0, NO_HOLD))
                 # an end of file after the 0 V (a close with samples unread would reset the link, and
                 # the board could see the reset before the write)
                 self._sock.shutdown(socket.SHUT_WR)
@@ -161,8 +163,9 @@ class _Link:
         self.sock = sock
         self.open = True
 
-    def writes(self) -> list[float]:
-        """The writes queued now (non-blocking); an end of file or a reset closes the link."""
+    def writes(self) -> list[tuple[float, int]]:
+        """The writes (volts, hold's end) queued now (non-blocking); an end of file or a reset closes
+        the link."""
         out = []
         while self.open:
             try:
@@ -174,7 +177,7 @@ class _Link:
             if not data:
                 self.open = False
             else:
-                out.append(WRITE.unpack(data)[0])
+                out.append(WRITE.unpack(data))
         return out
 
     def wait(self, until: float) -> None:
@@ -205,10 +208,10 @@ def serve(sock: socket.socket, config: dict[str, Any]) -> str:
         while True:
             due = t0 + (board.index + 1) * h
             while True:  # the writes queued, then those that come before the deadline
-                for volts in link.writes():
+                for volts, until in link.writes():
                     if board.volts != 0.0:
                         longest = max(longest, idle)
-                    board.write(volts)
+                    board.write(volts, None if until == NO_HOLD else until - board.index)
                     idle, zeroed = 0, None
                 if not link.open or time.monotonic() >= due:
                     break
@@ -222,18 +225,20 @@ def serve(sock: socket.socket, config: dict[str, Any]) -> str:
                             f"{zeroed * h * 1e3:.1f} ms after the last write; {waited}")
                 time.sleep(max(0.0, due - time.monotonic()))
             late = max(0, int((time.monotonic() - t0) / h) - board.index - 1) if link.open else 0
-            expired = False
+            expired = command_expired = False
             for _ in range(late + 1):  # the periods the process was late for, output held
                 if idle >= expiry and board.volts != 0.0:
                     board.write(0.0)
                     expired, zeroed = True, idle
                 s = board.read()  # one period (unpaced)
+                command_expired = command_expired or s.command_expired
                 if not link.open:
                     idle += 1
             if link.open:
                 idle += 1
                 try:
-                    sock.send(SAMPLE.pack(board.index, s.encoder_counts, s.gauge_volts, expired))
+                    sock.send(SAMPLE.pack(board.index, s.encoder_counts, s.gauge_volts, expired,
+                                          command_expired))
                 except OSError:
                     link.open = False
     except _Stop as why:

@@ -1,12 +1,13 @@
 """The hardware bridge's loop, ROS-free: board sample -> conversions -> modal observer -> safety -> output.
 
-Per sample k (``Bridge.step``): read the board (blocking on its sample clock), convert the encoder count
-to theta and the gauge volts to the equivalent tip deflection d_g (flexlink.hw.rig), update the modal
-observer with them and the voltage held over the period that just ended, ask the supervisor
-(flexlink.hw.safety) for this period's voltage from the latest torque command and the estimated hub
-speed (motor model inverted), write it. The torque reported for the period that ended is the motor
-model's, C1 V - C2 dtheta_hat (V the motor voltage, amp_gain times the DAC's): the torque that acted,
-which the ESO must be fed.
+Per sample k (``Bridge.step``): read the board (blocking on its sample clock), convert the encoder count to
+theta and the gauge volts to the equivalent tip deflection d_g (flexlink.hw.rig), update the modal observer
+with them and the voltage held over the period that just ended, ask the supervisor (flexlink.hw.safety) for
+this period's voltage from the latest torque command and the estimated hub speed (motor model inverted), write
+it with the command's expiry as its hold (the board sets 0 V at that sample on its own clock if the bridge has
+not written again: flexlink.hw.board). The torque reported for the period that ended is the motor model's,
+C1 V - C2 dtheta_hat (V the motor voltage, amp_gain times the DAC's): the torque that acted, which the ESO
+must be fed.
 
 Commands and arm/reset requests come from other threads (the node's executor) with their arrival time on
 the same monotonic clock as ``step``'s ``now``; one lock serialises them with the loop. ``close`` writes
@@ -114,7 +115,9 @@ class Frame:
     fault: str
     watchdog_expired: bool
     missed_samples: int  # since start
-    command_age: float = math.inf  # s from the last torque command's arrival to this sample's decision
+    # s from the last torque command's arrival to this sample's decision; when the board ended a hold
+    # (command_expired), to the sample it set 0 V at (a bound: the age at the write plus the hold)
+    command_age: float = math.inf
 
 
 def make_board(p: dict) -> Board:
@@ -214,6 +217,8 @@ class Bridge:
         self.gaps = Durations()  # between consecutive torque commands (for the run summary)
         self._t_command: float | None = None
         self._held = 0.0  # motor voltage over the current period [V]
+        self._until = math.inf  # sample index at which the last write's hold ends (the board's 0 V)
+        self._expiry_age = math.inf  # command age there [s]
         self._theta = self._tip = 0.0
         self._closed = False
 
@@ -239,8 +244,21 @@ class Bridge:
             sup = self.supervisor
             if s.watchdog_expired:
                 sup.board_watchdog_expired()
+            # the board ended the last write's hold at its sample if no write came before it: the bridge
+            # missed that sample (the board says so with the next one); the status gives the age there
+            index = round(s.t / self.board.period)
+            ended = s.command_expired or index > self._until
+            if ended:
+                sup.command_expired()
+            age = self._expiry_age if ended else sup.command_age(now)
             out = sup.output(now, theta, tip, dtheta, conv.voltage)
-            self._held = conv.motor(self.board.write(conv.dac(out.volts)))
+            hold = None
+            self._until = math.inf
+            if out.volts != 0.0:
+                hold = sup.hold(now, self.board.period)
+                self._until = index + hold
+                self._expiry_age = sup.command_age(now) + hold * self.board.period
+            self._held = conv.motor(self.board.write(conv.dac(out.volts), hold))
             return Frame(
                 s,
                 theta,
@@ -255,7 +273,7 @@ class Bridge:
                 sup.fault,
                 sup.watchdog_expired,
                 self.missed,
-                sup.command_age(now),
+                age,
             )
 
     def command(self, tau: float, now: float) -> None:

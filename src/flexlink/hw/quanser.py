@@ -16,6 +16,12 @@ the output alone and returns 0.0, and the next :meth:`~QuanserBoard.read` report
 clears the card. Output resumes only with the bridge's next ``write()`` after that read, so resuming is the
 bridge's decision (its supervisor sees the flag first), never the card's.
 
+Hold (a write's command expiry, flexlink.hw.board): a Q8's watchdog has one timeout, fixed by
+hil_watchdog_start, so the card cannot time an expiry per write. This backend applies the hold when it
+reads next: a sample at or past the hold's end sets 0 V before it is returned and says ``command_expired``.
+That is the bridge's own command timeout, in the bridge's thread: on a rig PC give the bridge's loop a core
+of its own (flexlink_hw README), and the watchdog (``board_watchdog``) bounds what a hung bridge can hold.
+
 Checked call by call against Quanser's HIL C header (hil.h, whose comments the Python wrapper's docstrings
 repeat; issue 10):
 - hil_watchdog_set_analog_expiration_state: "The Q8-series cards may be configured to reset the analog
@@ -131,6 +137,8 @@ class QuanserBoard:
         self._task: Any = None
         self._watchdog_running = False
         self._expiry_seen = False  # write() found the watchdog expired; read() has not reported it yet
+        self._until: int | None = None  # sample index at which the last write's hold runs out
+        self._index = 0  # index of the last sample read
         self._reads = 0
         self._overflows = 0
 
@@ -145,6 +153,7 @@ class QuanserBoard:
             raise BoardError(_NOT_INSTALLED.format(reason=exc)) from exc
         self._hil_error = hardware.HILError
         self._expiry_seen = False
+        self._until, self._index = None, 0
         self._reads = 0
         self._overflows = 0
         operation = "open"
@@ -207,15 +216,23 @@ class QuanserBoard:
         self._overflows = overflows
         self._reads += 1
         index = self._reads - 1 + overflows  # samples clocked since start() before this one
+        self._index = index
+        command_expired = self._until is not None and index >= self._until and self._out_buf[0] != 0.0
+        if command_expired:
+            try:
+                self._write_out(0.0)
+            except self._hil_error as exc:
+                raise self._error("write 0 V at the end of a hold", exc) from exc
         return BoardSample(
             t=index * self.period,
             encoder_counts=int(self._counts_buf[0]),
             gauge_volts=float(self._gauge_buf[0]),
             missed=missed,
             watchdog_expired=bool(expired),
+            command_expired=command_expired,
         )
 
-    def write(self, volts: float) -> float:
+    def write(self, volts: float, hold: int | None = None) -> float:
         card = self._started("write")
         out = quantise(volts)
         try:
@@ -226,6 +243,7 @@ class QuanserBoard:
             self._write_out(out)
         except self._hil_error as exc:
             raise self._error(f"write {out:+.4f} V to the motor output", exc) from exc
+        self._until = None if hold is None else self._index + hold
         return out
 
     def close(self) -> None:

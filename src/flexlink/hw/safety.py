@@ -13,7 +13,10 @@ bridge is armed, no fault is latched and the last torque command is fresh. Rules
 - command timeout: a sample more than ``command_timeout`` after the last command gives 0 V, sets
   ``watchdog_expired`` and disarms: commands resuming do not restart the motor, re-arming does. Checked
   at every sample, so 0 V is written within ``command_timeout`` + 1 period of the last command, and
-  reaches the motor by the end of the next period (the issue's "timeout + 2 samples");
+  reaches the motor by the end of the next period (the issue's "timeout + 2 samples"). Every voltage is
+  written with that deadline as its hold (:meth:`Supervisor.hold`), which the board enforces on its own
+  clock (flexlink.hw.board): a bridge too starved to take its samples still leaves the motor at 0 V on
+  time, and ``command_expired`` disarms as a timeout does;
 - hub angle beyond ``hub_limit`` (encoder, direct), gauge tip deflection beyond ``tip_limit`` (gauge,
   direct), a command needing more than ``voltage_fault`` (a unit or gain error, not a move), a non-finite
   command, or the board watchdog expiring: fault latched, 0 V. ``reset`` clears a fault only once the
@@ -179,6 +182,15 @@ class Supervisor:
             return Output(0.0, volts, False)
         clip = self.limits.voltage_limit
         return Output(min(max(volts, -clip), clip), volts, abs(volts) > clip)
+
+    def hold(self, now: float, period: float) -> int:
+        """Sample periods from the one just read that the voltage decided at ``now`` may stand: the
+        sample at which a punctual bridge would find the command stale (age > command_timeout)."""
+        return math.floor((self.limits.command_timeout - self.command_age(now)) / period) + 1
+
+    def command_expired(self) -> None:
+        """The board ended a hold (the bridge was late): a command timeout."""
+        self.armed, self.watchdog_expired = False, True
 
     def board_watchdog_expired(self) -> None:
         self._latch("the board watchdog expired: the bridge did not write in time")

@@ -8,7 +8,8 @@ M_r*, which an identification then reports as the rig's); the arm itself (flexli
 same integrator as the simulated plant); the encoder (4096 counts/rev, counts truncated towards minus
 infinity, zero at start, ``encoder_sign`` for the wiring); the strain gauge (equivalent tip deflection c .
 q_f over the true calibration, plus the true offset and Gaussian noise, through the 16-bit +-10 V ADC); the
-board watchdog (0 V when the output has not been written for ``watchdog`` s). Wiring errors can be emulated
+board watchdog (0 V when the output has not been written for ``watchdog`` s) and a write's ``hold`` (0 V
+at its sample, board time). Wiring errors can be emulated
 with ``encoder_sign`` and ``motor_sign``.
 
 Pacing: with ``paced`` the board keeps its own 1/period clock on the monotonic clock (``read`` sleeps to
@@ -90,7 +91,7 @@ class VirtualBoard:
         self._c = gauge_row(self._plant.model)
         self._volts = 0.0  # what the DAC outputs
         self._written = 0  # sample index of the last write (watchdog)
-        self._expired = False
+        self._until = math.inf  # sample index at which the last write's hold runs out
         self._k = 0
         self._t0 = self._clock()
 
@@ -104,24 +105,30 @@ class VirtualBoard:
             else:  # late: the newest sample (never an older one: now / period may round just below k)
                 target = max(target, int(now / self.period))
         missed = target - self._k - 1
-        expired = False
+        expired = command_expired = False
         while self._k < target:
-            if (self._k - self._written) * self.period >= self._watchdog and self._volts != 0.0:
-                self._volts, expired = 0.0, True
+            if self._volts != 0.0:
+                if self._k >= self._until:
+                    self._volts, command_expired = 0.0, True
+                elif (self._k - self._written) * self.period >= self._watchdog:
+                    self._volts, expired = 0.0, True
             plant.advance(self._motor[0] * self._motor_sign * self._volts)
             self._k += 1
         q = plant.q
         counts = math.floor(self._encoder_sign * q[0] / self._count)
         gauge = float(self._c @ q[1:]) * self._gauge_scale + self._gauge_offset
         gauge += self._gauge_noise * float(self._rng.standard_normal())
-        return BoardSample(self._k * self.period, counts, quantise(gauge, ADC_RANGE), missed, expired)
+        return BoardSample(
+            self._k * self.period, counts, quantise(gauge, ADC_RANGE), missed, expired, command_expired
+        )
 
-    def write(self, volts: float) -> float:
+    def write(self, volts: float, hold: int | None = None) -> float:
         self._running()
         if not math.isfinite(volts):
             raise BoardError(f"virtual board: refusing to write a non-finite voltage {volts!r}")
         self._volts = quantise(volts, DAC_RANGE)
         self._written = self._k
+        self._until = math.inf if hold is None else self._k + hold
         return self._volts
 
     def close(self) -> None:
