@@ -68,6 +68,15 @@ def test_bridge_and_control_on_two_hosts_survive_a_cut_link(two_hosts, ros_env, 
         bridge.stop(timeout=30)
         control.stop(timeout=30)
     st = bridge_statuses(bag)
+    # the control host's topics reach the rig side's recording over DDS (this host's tap has none of them)
+    from flexlink.bag import open_reader
+
+    reader = open_reader(bag)
+    try:
+        counts = {c.topic: c.msgcount for c in reader.connections}
+    finally:
+        reader.close()
+    assert all(counts.get(t, 0) > 1000 for t in ("/torque_command", "/reference", "/eso/estimate")), counts
     stamp = [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in st]
     before = [m for m, t in zip(st, stamp, strict=True) if t < cut]
     assert any(m.armed and m.voltage_applied != 0.0 for m in before), "the loop never closed across the link"

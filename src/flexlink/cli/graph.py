@@ -40,14 +40,14 @@ def cmd_launch(args: argparse.Namespace) -> int:
     # the per-sample topics its observers read reach them through shared memory (flexlink.tap): a DDS
     # reader in another process would cost the loop a delivery each sample; the progress line's simulated
     # time is the newest joint_states stamp there (no DDS reader that a short run ends before discovering).
+    # Only what this launch's nodes publish: with --only, another host's topics come over DDS
     tapped: dict[str, str] = {}
     if args.record is not None or args.view or args.metrics:
         from flexlink.bag import GRAPH_TOPICS, PUBLISHED_BY, plant_topics
         from flexlink.ros.tap import RECORDED_ROLES, TAPPED_ROLES, tapped_topics
 
-        # every graph topic, also under --only (the other host's reach the recorder over DDS only if it
-        # subscribes them: known bug, issue 18 note of stop 35; the fix starved the rig side's bridge)
-        here = {role for n in graph.nodes for role in PUBLISHED_BY.get(n.executable, ())}
+        here = {role for n in graph.nodes if not only or n.name in only
+                for role in PUBLISHED_BY.get(n.executable, ())}
         roles = RECORDED_ROLES if args.record is not None else TAPPED_ROLES
         tapped = tapped_topics(plant_topics(simulated) if args.record is not None else GRAPH_TOPICS,
                                [r for r in roles if r in here])
