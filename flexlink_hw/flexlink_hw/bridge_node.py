@@ -338,6 +338,7 @@ class BridgeNode(Node):
             last_fault=f.fault if f else "",
             commands=self.bridge.commands,
             superseded_commands=superseded(self._cmd_sub),
+            board_cuts=self.bridge.board_cuts,
             command_gap_ms_p50=gaps.quantile(0.5) * 1e3,
             command_gap_ms_p99=gaps.quantile(0.99) * 1e3,
             command_gap_ms_max=gaps.max * 1e3,

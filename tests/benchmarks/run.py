@@ -22,6 +22,7 @@ from graphrun import Run, bridge_statuses  # noqa: E402
 from reports import calibration_s, provenance, write_section  # noqa: E402
 
 from flexlink.control import ESO, make_law
+from flexlink.hw.board_process import ZERO_VOLTS_LINE
 from flexlink.sim import RunConfig, simulate
 from flexlink.trajectory import RefSample
 
@@ -524,8 +525,8 @@ def _rig_run(graph: str, bag: Path, seconds: float) -> dict:
 def bench_virtual_rig(seconds: float = 60.0, pairs: int = 2) -> None:
     """The virtual rig at 1 kHz, recorded, with an operator's commands alongside: the shipped layout (one
     container, the board in a process of its own) alternated with the two-process layout it replaced; then
-    the container SIGKILLed mid-move: 0 V from the board's watchdog, in board time after the last write."""
-    import re
+    the container SIGKILLed mid-move: 0 V from the board (the last command's hold), in board time after the
+    last write."""
     import signal
     import tempfile
 
@@ -562,8 +563,8 @@ def bench_virtual_rig(seconds: float = 60.0, pairs: int = 2) -> None:
         time.sleep(5.0)  # into the move (t0 = 3 s after the first sample)
         os.kill(kill.children()["hardware_bridge+eso+controller+trajectory"], signal.SIGKILL)
         kill.wait("never")
-        found = re.search(r"the board watchdog put 0 V ([\d.]+) ms after the last write", "".join(kill.lines))
-        emit("virtual_rig_zero_volts_after_kill_ms", float(found.group(1)) if found else None, "ms",
+        found = ZERO_VOLTS_LINE.search("".join(kill.lines))
+        emit("virtual_rig_zero_volts_after_kill_ms", float(found.group(2)) if found else None, "ms",
              goal="<= 12 (board time from the last write)", what="the container SIGKILLed mid-move")
 
 

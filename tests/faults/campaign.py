@@ -18,7 +18,6 @@ import itertools
 import json
 import math
 import os
-import re
 import shutil
 import signal
 import statistics
@@ -544,25 +543,27 @@ def _stopped_reader() -> Outcome:
 @case(
     "processes",
     "virtual rig: the rig container (bridge and control) SIGKILLed mid-move",
-    "the board watchdog puts 0 V 12 ms (board time) after the last write; the board process ends; graph "
-    "stops (exit 1)",
+    "the board puts 0 V within 12 ms (board time) of the last write (the last command's hold, or its "
+    "watchdog); the board process ends; graph stops (exit 1)",
 )
 def _rig_container_kill() -> Outcome:
+    from flexlink.hw.board_process import ZERO_VOLTS_LINE
+
     with recorded("virtual_robust_adrc", "--duration", "60") as (env, g, bag):
         g.until("armed")
         time.sleep(4.0)  # into the move (t0 = 3 s)
         os.kill(g.pid("hardware_bridge"), signal.SIGKILL)
         code = g.finish()
         left, _ = wait_gone(env["ROS_DOMAIN_ID"], RUN_TIMEOUT)
-        found = re.search(r"the board watchdog put 0 V ([\d.]+) ms after the last write",
-                          "".join(g.run.lines))
+        found = ZERO_VOLTS_LINE.search("".join(g.run.lines))
         volts = [m.voltage_applied for m in bridge_statuses(bag)]
-        ok = found is not None and float(found.group(1)) <= 12.0 and code == 1 and not left
+        ok = found is not None and float(found.group(2)) <= 12.0 and code == 1 and not left
         ok = ok and finite_bounded(volts, 6.0)
-        zero = f"0 V {found.group(1)} ms after the last write" if found else "no watchdog line from the board"
+        zero = (f"{found.group(1)} put 0 V {found.group(2)} ms after the last write" if found
+                else "no 0 V line from the board")
         return Outcome(f"exit {code}; board: {zero}; {len(left)} processes left; recorded voltages finite "
                        f"and within 6 V", ok,
-                       {"board_zero_volts_ms": float(found.group(1)) if found else None})
+                       {"board_zero_volts_ms": float(found.group(2)) if found else None})
 
 
 def _launcher_kill(graph: str, marker: str) -> Outcome:

@@ -7,7 +7,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import re
 import signal
 import time
 
@@ -21,6 +20,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 
 from flexlink.bag import open_reader
+from flexlink.hw.board_process import ZERO_VOLTS_LINE
 from flexlink.ros.tools.launcher import resolve_graph
 from flexlink_hw.bridge_node import BRIDGE_PARAMS
 from flexlink_msgs.msg import BridgeStatus, Reference
@@ -133,20 +133,19 @@ def _invariant(statuses: list) -> None:
     assert all(m.armed and m.command_age <= TIMEOUT for m in statuses if m.voltage_applied != 0.0)
 
 
-BOARD_ZERO = re.compile(r"virtual board: the link closed; the board watchdog put 0 V ([\d.]+) ms after the "
-                        r"last write")
-
-
-def test_the_rig_container_sigkilled_leaves_the_board_watchdog_to_put_zero_volts(ros_env, tmp_path):
+def test_the_rig_container_sigkilled_leaves_the_board_to_put_zero_volts_at_command_expiry(ros_env, tmp_path):
     """The shipped layout: bridge and control in one container, killed together. Nothing in it can put
-    0 V: the board (a process of its own, as a card) does, when its watchdog expires."""
+    0 V: the board (a process of its own, as a card) does, at the end of the last write's hold (the command
+    stale, command_timeout + at most a period after it), before its watchdog would (board_watchdog)."""
     bag = tmp_path / "killed"
     proc = _kill_mid_move(ros_env, bag)
     out = "".join(proc.lines)
     assert "container 'rig' (hardware_bridge, eso, controller, trajectory) died with exit code -9" in out, out
     # once in the output, and again in the launcher's last lines of the container; board time: exact
-    found = set(BOARD_ZERO.findall(out))
-    assert found == {f"{BRIDGE['board_watchdog'] * 1e3:.1f}"} == {"12.0"}, out
+    found = set(ZERO_VOLTS_LINE.findall(out))
+    assert len(found) == 1, out
+    ((what, ms),) = found
+    assert what == "the command's hold" and float(ms) <= (TIMEOUT + H) * 1e3 < BRIDGE["board_watchdog"] * 1e3
     _invariant([m for _, m in _records(bag, "/hardware_bridge/status", BridgeStatus)])
 
 

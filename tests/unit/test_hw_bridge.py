@@ -221,10 +221,11 @@ def test_bridge_writes_zero_volts_within_timeout_plus_two_samples_when_commands_
     bridge.close()
 
 
-def test_a_starved_bridge_still_leaves_the_motor_at_zero_volts_on_time_by_the_boards_hold(monkeypatch):
-    # the bridge's thread gets no CPU for 25 periods after the last command (a busy machine): the paced
-    # board's clock runs on, and the hold written with the last voltage puts 0 V at the sample a punctual
-    # bridge would have, timeout + at most 1 period after the command; the status says so
+def starved_bridge(monkeypatch) -> tuple[float, Bridge, list[float]]:
+    """A bridge on a paced virtual board (a fake clock), commanded between samples k and k + 1 (at
+    (k + 0.5) H) and deciding 0.4 periods after each sample for 20 samples, then starved of the CPU: the
+    board's clock runs 25 periods on. Returns the time now, the bridge and the DAC's voltage over each board
+    period as the physics saw it."""
     import flexlink.hw.virtual as virtual
 
     class Clock:
@@ -233,16 +234,12 @@ def test_a_starved_bridge_still_leaves_the_motor_at_zero_volts_on_time_by_the_bo
         def __call__(self) -> float:
             return self.now
 
-    def sleep(seconds: float) -> None:
-        clock.now += seconds
-
     clock = Clock()
-    monkeypatch.setattr(virtual.time, "sleep", sleep)
-    timeout = 0.01
+    monkeypatch.setattr(virtual.time, "sleep", lambda seconds: setattr(clock, "now", clock.now + seconds))
     board = VirtualBoard(paced=True, clock=clock, gauge_noise=0.0)
-    bridge = bridge_on(board, Limits(command_timeout=timeout))
+    bridge = bridge_on(board, Limits(command_timeout=0.01))
     bridge.start()
-    volts = []  # the DAC's voltage over each board period, as the physics saw it
+    volts: list[float] = []
     advance = board._plant.advance
 
     def logged(tau: float) -> None:
@@ -251,12 +248,20 @@ def test_a_starved_bridge_still_leaves_the_motor_at_zero_volts_on_time_by_the_bo
 
     monkeypatch.setattr(board._plant, "advance", logged)
     for k in range(20):
-        bridge.command(0.05, k * H + 0.5 * H)  # between samples k and k + 1
+        bridge.command(0.05, k * H + 0.5 * H)
         if k == 0:
             bridge.arm(0.5 * H, 1)
-        frame = bridge.step(clock.now - 50.0 + 1.4 * H)  # sample k + 1, decided 0.4 periods after it
-    clock.now += 25 * H  # starved: the board's clock runs 25 periods on
-    frame = bridge.step(clock.now - 50.0)
+        bridge.step(k * H + 1.4 * H)  # sample k + 1 (the read sleeps to it), decided 0.4 periods after
+    clock.now += 25 * H
+    return clock.now - 50.0, bridge, volts
+
+
+def test_a_starved_bridge_still_leaves_the_motor_at_zero_volts_on_time_by_the_boards_hold(monkeypatch):
+    # the bridge's thread gets no CPU for 25 periods after the last command (a busy machine): the hold
+    # written with the last voltage puts 0 V at the sample a punctual bridge would have, timeout + at most
+    # 1 period after the command; the status says so
+    now, bridge, volts = starved_bridge(monkeypatch)
+    frame = bridge.step(now)
     assert frame.sample.missed == 24 and frame.sample.command_expired
     assert not frame.armed and frame.watchdog_expired and frame.voltage_applied == 0.0
     # the last command came at 19.5 H and is stale 10 ms later: the periods from sample 30 on are at 0 V
@@ -264,7 +269,21 @@ def test_a_starved_bridge_still_leaves_the_motor_at_zero_volts_on_time_by_the_bo
     assert all(v != 0.0 for v in volts[1:30]) and all(v == 0.0 for v in volts[30:])
     # the age at 0 V: the age at the write (0.9 periods) plus the hold (10), the true 10.5 periods bounded
     assert frame.command_age == pytest.approx(10.9 * H, abs=1e-12)
-    assert timeout < frame.command_age <= timeout + H
+    assert 0.01 < frame.command_age <= 0.01 + H
+    assert bridge.board_cuts == 1
+    bridge.close()
+
+
+def test_a_bridge_starved_while_commands_flow_gets_0_v_from_the_board_and_drives_again_armed(monkeypatch):
+    # the controller goes on commanding while the bridge's thread gets no CPU: the board ends the hold (no
+    # voltage from a command older than the timeout), and the bridge, back with a fresh command, drives
+    # again without a disarm (the controller is alive: the lateness was the bridge's)
+    now, bridge, volts = starved_bridge(monkeypatch)
+    bridge.command(0.05, now - 0.5 * H)  # the controller answered a moment ago
+    frame = bridge.step(now)
+    assert frame.sample.command_expired and bridge.board_cuts == 1 and all(v == 0.0 for v in volts[30:])
+    assert frame.armed and not frame.watchdog_expired and frame.voltage_applied != 0.0
+    assert frame.command_age == pytest.approx(0.5 * H, abs=1e-12)
     bridge.close()
 
 

@@ -447,20 +447,20 @@ def test_a_hold_that_ran_out_while_the_reader_was_away_sets_0_v_before_the_sampl
     board = started(period=1e-3)
     rig.clock(counts=0, volts=0.0)
     board.read()  # sample 0
-    board.write(2.0, hold=3)  # 0 V due at sample 3
-    for counts in (1, 2):
+    board.write(2.0, hold=3)  # 0 V due from sample 3 (a write answering it would renew)
+    for counts in (1, 2, 3):
         rig.clock(counts=counts, volts=0.0)
         assert not board.read().command_expired and rig.outputs()[-1] == pytest.approx(2.0, abs=1e-3)
-    for counts in (3, 4, 5):  # the reader late: samples 3 to 5 clocked before it reads
+    for counts in (4, 5, 6):  # the reader late: samples 4 to 6 clocked before it reads
         rig.clock(counts=counts, volts=0.0)
     before = len(rig.calls)
     late = board.read()
     assert late.command_expired and late.missed == 2 and rig.outputs()[-1] == 0.0
     assert rig.names()[before:].index("write_analog") > rig.names()[before:].index("task_read")
-    rig.clock(counts=6, volts=0.0)
+    rig.clock(counts=7, volts=0.0)
     assert not board.read().command_expired  # reported once
     board.write(1.0)  # no hold: the output stands
-    for counts in range(7, 30):
+    for counts in range(8, 30):
         rig.clock(counts=counts, volts=0.0)
         assert not board.read().command_expired
     assert rig.outputs()[-1] == pytest.approx(1.0, abs=1e-3)

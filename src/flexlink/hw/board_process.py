@@ -14,9 +14,10 @@ counted from the sample the bridge last read, whenever the write arrives; -1: no
 once its physics is compiled. A reader late by m periods finds m + 1 samples queued and takes the newest
 (``missed`` = m, the flags of the skipped ones kept): the card's contract.
 
-The link closed: the board goes on with its output held until the watchdog expires (or at once if the
-output is 0 V), prints one line saying how long after the last write 0 V came (board time) and the longest
-the bridge went without writing while the output was on (how near it came to the watchdog), and exits 0.
+The link closed: the board goes on with its output held until the last write's hold ends or the watchdog
+expires (or at once if the output is 0 V), prints one line saying which put 0 V how long after the last
+write (board time) and the longest the bridge went without writing while the output was on (how near it
+came to the watchdog), and exits 0.
 It ignores SIGINT (a terminal's Ctrl-C reaches its process group; a card never sees it: the bridge's
 stop writes 0 V and closes the link) and ends on SIGTERM or SIGHUP at 0 V. Its last line also says the CPU
 time it took (what the emulation costs the machine; a card costs the host nothing).
@@ -26,6 +27,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import select
 import signal
 import socket
@@ -45,6 +47,9 @@ SAMPLE = struct.Struct("<qqd??")  # k, encoder counts, gauge volts, watchdog exp
 WRITE = struct.Struct("<dq")  # volts, sample index at which the hold runs out (NO_HOLD: none)
 NO_HOLD = -1
 READY = b"ready"
+#: the board process's last line when the link closed with the output on: what put 0 V, and when (board ms)
+ZERO_VOLTS_LINE = re.compile(r"the link closed; (the board watchdog|the command's hold) put 0 V ([\d.]+) ms "
+                             r"after the last write")
 START_TIMEOUT = 60.0  # s for the board process to import and compile its physics (a loaded machine)
 READ_TIMEOUT = 1.0  # s without a sample: the board process is gone or stalled
 
@@ -203,7 +208,7 @@ def serve(sock: socket.socket, config: dict[str, Any]) -> str:
     t0 = time.monotonic()
     idle = 0  # periods (samples offered, while linked) without a write
     longest = 0  # the most idle periods with the output on: how near the bridge came to the watchdog
-    zeroed: int | None = None  # idle when the watchdog put 0 V (since the last write)
+    zeroed: tuple[str, int] | None = None  # what put 0 V since the last write, and idle then
     try:
         while True:
             due = t0 + (board.index + 1) * h
@@ -221,17 +226,18 @@ def serve(sock: socket.socket, config: dict[str, Any]) -> str:
                 if board.volts == 0.0:
                     if zeroed is None:
                         return f"virtual board: the link closed at 0 V; {waited}"
-                    return (f"virtual board: the link closed; the board watchdog put 0 V "
-                            f"{zeroed * h * 1e3:.1f} ms after the last write; {waited}")
+                    return (f"virtual board: the link closed; {zeroed[0]} put 0 V "
+                            f"{zeroed[1] * h * 1e3:.1f} ms after the last write; {waited}")
                 time.sleep(max(0.0, due - time.monotonic()))
             late = max(0, int((time.monotonic() - t0) / h) - board.index - 1) if link.open else 0
             expired = command_expired = False
             for _ in range(late + 1):  # the periods the process was late for, output held
                 if idle >= expiry and board.volts != 0.0:
                     board.write(0.0)
-                    expired, zeroed = True, idle
+                    expired, zeroed = True, ("the board watchdog", idle)
                 s = board.read()  # one period (unpaced)
-                command_expired = command_expired or s.command_expired
+                if s.command_expired:
+                    command_expired, zeroed = True, ("the command's hold", idle)
                 if not link.open:
                     idle += 1
             if link.open:

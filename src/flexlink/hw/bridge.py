@@ -217,8 +217,8 @@ class Bridge:
         self.gaps = Durations()  # between consecutive torque commands (for the run summary)
         self._t_command: float | None = None
         self._held = 0.0  # motor voltage over the current period [V]
-        self._until = math.inf  # sample index at which the last write's hold ends (the board's 0 V)
-        self._expiry_age = math.inf  # command age there [s]
+        self.board_cuts = 0  # holds the board ended because the loop was late (commands flowing or not)
+        self._expiry_age = math.inf  # command age at the end of the last write's hold [s]
         self._theta = self._tip = 0.0
         self._closed = False
 
@@ -244,19 +244,17 @@ class Bridge:
             sup = self.supervisor
             if s.watchdog_expired:
                 sup.board_watchdog_expired()
-            # the board ended the last write's hold at its sample if no write came before it: the bridge
-            # missed that sample (the board says so with the next one); the status gives the age there
-            index = round(s.t / self.board.period)
-            ended = s.command_expired or index > self._until
-            if ended:
-                sup.command_expired()
-            age = self._expiry_age if ended else sup.command_age(now)
+            # the board ended the last write's hold (this loop was late): a command timeout if no fresh
+            # command has come since, the status giving the age at the board's 0 V
+            timed_out = False
+            if s.command_expired:
+                self.board_cuts += 1
+                timed_out = sup.command_expired(now)
+            age = self._expiry_age if timed_out else sup.command_age(now)
             out = sup.output(now, theta, tip, dtheta, conv.voltage)
             hold = None
-            self._until = math.inf
             if out.volts != 0.0:
                 hold = sup.hold(now, self.board.period)
-                self._until = index + hold
                 self._expiry_age = sup.command_age(now) + hold * self.board.period
             self._held = conv.motor(self.board.write(conv.dac(out.volts), hold))
             return Frame(

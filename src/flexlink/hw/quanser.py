@@ -18,7 +18,7 @@ bridge's decision (its supervisor sees the flag first), never the card's.
 
 Hold (a write's command expiry, flexlink.hw.board): a Q8's watchdog has one timeout, fixed by
 hil_watchdog_start, so the card cannot time an expiry per write. This backend applies the hold when it
-reads next: a sample at or past the hold's end sets 0 V before it is returned and says ``command_expired``.
+reads next: a sample past the hold's end sets 0 V before it is returned and says ``command_expired``.
 That is the bridge's own command timeout, in the bridge's thread: on a rig PC give the bridge's loop a core
 of its own (flexlink_hw README), and the watchdog (``board_watchdog``) bounds what a hung bridge can hold.
 
@@ -217,7 +217,7 @@ class QuanserBoard:
         self._reads += 1
         index = self._reads - 1 + overflows  # samples clocked since start() before this one
         self._index = index
-        command_expired = self._until is not None and index >= self._until and self._out_buf[0] != 0.0
+        command_expired = self._until is not None and index > self._until and self._out_buf[0] != 0.0
         if command_expired:
             try:
                 self._write_out(0.0)

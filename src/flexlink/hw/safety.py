@@ -16,7 +16,8 @@ bridge is armed, no fault is latched and the last torque command is fresh. Rules
   reaches the motor by the end of the next period (the issue's "timeout + 2 samples"). Every voltage is
   written with that deadline as its hold (:meth:`Supervisor.hold`), which the board enforces on its own
   clock (flexlink.hw.board): a bridge too starved to take its samples still leaves the motor at 0 V on
-  time, and ``command_expired`` disarms as a timeout does;
+  time. The board's ``command_expired`` disarms as a timeout does unless a fresh command has come since
+  (the controller is alive and the lateness was the bridge's: it drives again with that command);
 - hub angle beyond ``hub_limit`` (encoder, direct), gauge tip deflection beyond ``tip_limit`` (gauge,
   direct), a command needing more than ``voltage_fault`` (a unit or gain error, not a move), a non-finite
   command, or the board watchdog expiring: fault latched, 0 V. ``reset`` clears a fault only once the
@@ -188,9 +189,13 @@ class Supervisor:
         sample at which a punctual bridge would find the command stale (age > command_timeout)."""
         return math.floor((self.limits.command_timeout - self.command_age(now)) / period) + 1
 
-    def command_expired(self) -> None:
-        """The board ended a hold (the bridge was late): a command timeout."""
+    def command_expired(self, now: float) -> bool:
+        """The board ended a hold (the bridge was late): a command timeout, True, unless a fresh command
+        has arrived since (the commands flow; the lateness was the bridge's, which the hold bounded)."""
+        if self._fresh(now) or not self.armed:
+            return False
         self.armed, self.watchdog_expired = False, True
+        return True
 
     def board_watchdog_expired(self) -> None:
         self._latch("the board watchdog expired: the bridge did not write in time")
