@@ -244,14 +244,19 @@ class BridgeNode(Node):
             code = 1
         finally:
             self._close()
-            final = self.bridge.final_frame(self._last)
-            if final is not None:
-                self._publish(final)  # the last status says 0 V, disarmed
-            self.phase = "done"
-            self._say_notes()  # those the executor has not said (the loop has ended: nothing waits now)
-            self.get_logger().info("run summary " + json.dumps(summary_values(self.summary())))
-            if not self.done.done():
-                self.done.set_result(code)
+            try:
+                final = self.bridge.final_frame(self._last)
+                if final is not None:
+                    self._publish(final)  # the last status says 0 V, disarmed
+                self.phase = "done"
+                self._say_notes()  # those the executor has not said (the loop has ended: nothing waits now)
+                self.get_logger().info("run summary " + json.dumps(summary_values(self.summary())))
+            except Exception as err:  # noqa: BLE001 - at 0 V already; the node must still end, with exit 1
+                self.get_logger().error(f"bridge stop: {err!r} after 0 V; the node ends")
+                code = 1
+            finally:
+                if not self.done.done():
+                    self.done.set_result(code)
 
     def _run(self, now: float, frame: Frame) -> bool:
         """Advance the run's phase; True when the run is over."""

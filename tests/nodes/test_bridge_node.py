@@ -289,6 +289,18 @@ def test_a_signal_stops_the_bridge_with_a_last_status_at_zero_volts(ros, sig):
     assert "run summary" in "".join(proc.lines)
 
 
+def test_a_failure_after_0_v_on_the_way_out_still_ends_the_node_with_exit_1(ros, monkeypatch):
+    # the stop's reporting (last status, run summary) failing must not leave the node waiting for ever
+    def broken(self) -> dict:
+        raise RuntimeError("summary broken")
+
+    monkeypatch.setattr(BridgeNode, "summary", broken)
+    node = ros.node(BridgeNode, min_subscribers=0)
+    node.stop()
+    ros.wait_for(node.done.done, what="the node's end")
+    assert node.done.result() == 1
+
+
 class _Said:
     """A logger that notes which thread said each line and passes it on (a call site per severity, as
     rclpy requires)."""
