@@ -56,12 +56,13 @@ def test_settings_apply_to_the_calling_thread_only_or_say_why_not():
 
 
 def test_periodic_loop_keeps_absolute_deadlines_and_counts_overruns():
+    STALLED = 5  # the tick that stalls
     ticks: list[tuple[int, int, float]] = []
     done = threading.Event()
 
     def tick(k: int, periods: int) -> bool:
         ticks.append((k, periods, time.monotonic()))
-        if k == 5:
+        if len(ticks) == STALLED:  # by count, not by k: a loaded machine may skip any given deadline
             time.sleep(0.05)  # a stall of 50 periods
         if len(ticks) >= 20:
             done.set()
@@ -77,8 +78,8 @@ def test_periodic_loop_keeps_absolute_deadlines_and_counts_overruns():
     # one (a CI run's thread started 4 ms late), the deadlines before it skipped and counted
     assert ks == sorted(ks) and ks[0] == ticks[0][1]
     # after the stall the loop jumps to the current deadline: one tick with periods > 1, no burst of 50
-    stalled = ticks[ks.index(5) + 1]
-    assert stalled[1] >= 40 and stalled[0] == 5 + stalled[1]
+    before, stalled = ticks[STALLED - 1], ticks[STALLED]
+    assert stalled[1] >= 40 and stalled[0] == before[0] + stalled[1]
     assert loop.overruns == sum(p - 1 for _, p, _ in ticks)
     for k, _, at in ticks:
         assert at >= loop.start_time + k * 0.001  # never before its deadline
