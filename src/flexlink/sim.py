@@ -15,8 +15,9 @@ benchmarks and the tests refuse the same bad values with the same messages.
 
 from __future__ import annotations
 
+import itertools
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -235,12 +236,12 @@ def simulate(config: RunConfig, progress: Callable[[float], None] | None = None)
             if observer is not None and not config.model:  # computed torque knows the model, payload too
                 observer = observer.for_model(plant.model)
         x = plant.x.tolist()  # floats: numpy scalars in the law's arithmetic cost more than the law
-        q = x[:n]
+        q, dq = x[:n], x[n:]
         q[0] = hub_measurement(x[0], noise[k], counts)
-        e = eso.update(q[0], u_prev, 1, q, x[n:])
+        e = eso.update(q[0], u_prev, 1, q, dq)
         r = traj.sample(k * h)
         if observer is None:
-            out = law.compute(r, e, q, x[n:])
+            out = law.compute(r, e, q, dq)
         else:
             out = law.compute(r, e, *observer.update(q[0], u_prev))
         plant.advance(out.tau, disturbance[k])
@@ -250,21 +251,27 @@ def simulate(config: RunConfig, progress: Callable[[float], None] | None = None)
         outs.append((out.tau, out.tau_unsaturated, out.s, out.saturated))
         f_true.append(plant.hub_acceleration - b0 * out.tau)
         u_prev = out.tau
-    X = np.array(states)
-    tau, tau_u, s, saturated = np.array(outs).T
+    X = _rows(states, 2 * n)
+    tau, tau_u, s, saturated = _rows(outs, 4).T
     return SimResult(
         config,
         np.arange(steps) * h,
         X[:, :n],
         X[:, n:],
-        np.array(refs),
-        np.array(ests),
+        _rows(refs, 3),
+        _rows(ests, 3),
         np.array(f_true),
         tau,
         tau_u,
         s,
         saturated.astype(bool),
     )
+
+
+def _rows(rows: list[Sequence[float]], width: int) -> NDArray[np.float64]:
+    """The samples' rows as a (len(rows), width) array; np.array on a list of tuples costs more per row
+    than a sample of the loop."""
+    return np.fromiter(itertools.chain.from_iterable(rows), float, len(rows) * width).reshape(-1, width)
 
 
 def run(law: str = "robust_adrc", preset: str = "default", /, progress: Callable[[float], None] | None = None,

@@ -74,7 +74,7 @@ def bench_batch_sim() -> None:
         "batch_sim_realtime_factor",
         config.sim["duration"] / wall,
         "sim s / wall s",
-        goal=">= 100",
+        goal=">= 130",
         wall_seconds=wall,
     )
 

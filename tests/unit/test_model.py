@@ -175,18 +175,20 @@ def test_hub_damping_is_integrated_with_the_arm_as_a_viscous_hub_torque():
     # equations (solve_ivp on derivative() with the damping torque added at every evaluation)
     m, d = ArmModel(TABLE_I.replace(zeta=0.03)), 0.8
     x0 = np.array([0.0, 0.01, 0.002, 1.0, 0.1, -0.05])
-    step = m.stepper(H, SUBSTEPS, hub_damping=d)
+    advance = m.stepper(H, SUBSTEPS, hub_damping=d)
     x, ref = x0.copy(), x0.copy()
     taus = 0.2 * np.sin(2.0 * np.arange(1000) * H)
     for tau in taus:
-        x = step(x, float(tau))[0]
+        advance(x, float(tau))  # in place
         ref = solve_ivp(lambda _t, y, u=tau: m.derivative(y, u - d * y[3]), (0, H), ref, method="DOP853",
                         rtol=1e-12, atol=1e-13).y[:, -1]
     np.testing.assert_allclose(x, ref, rtol=0, atol=1e-7 * np.max(np.abs(ref)))
     # respond() is the same integration over a whole input sequence
     states = m.respond(x0, taus, H, SUBSTEPS, hub_damping=d)
     assert states.shape == (taus.size, x0.size) and np.array_equal(states[0], x0)
-    np.testing.assert_array_equal(step(states[-1], float(taus[-1]))[0], x)
+    last = states[-1].copy()
+    advance(last, float(taus[-1]))
+    np.testing.assert_array_equal(last, x)
 
 
 def test_modal_damping_dissipates_energy():

@@ -52,7 +52,10 @@ def test_plant_raises_when_the_state_leaves_the_model():
     plant = Plant(TABLE_I, x0=np.array([0.0, 50.0, 0.0, 0.0, 0.0, 0.0]))  # 50 m tip deflection
     with pytest.raises(ModelError, match="non-finite"):
         for _ in range(1000):
+            before, steps = plant.x.copy(), plant.steps
             plant.advance(0.0)
+    # the period that failed changed nothing: the last finite state stands
+    assert np.isfinite(before).all() and np.array_equal(plant.x, before) and plant.steps == steps
 
 
 def test_hub_only_robust_adrc_tracks_the_default_move_to_well_under_a_milliradian():

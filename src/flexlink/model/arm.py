@@ -120,6 +120,7 @@ class ArmModel:
     K_ff: NDArray[np.float64] = field(init=False)
     D_ff: NDArray[np.float64] = field(init=False)
     _terms: tuple = field(init=False, repr=False)
+    _packed: NDArray[np.float64] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         p = self.params
@@ -159,6 +160,8 @@ class ArmModel:
         ).items():
             set_(self, name, value)
         set_(self, "_terms", (I_t, C_rr, M_ff_inv, w, float(M_rf @ w), K_ff, D_ff))
+        # the stepper's matrices in one array: a jitted call costs per array argument (_advance)
+        set_(self, "_packed", np.concatenate([a.ravel() for a in (C_rr, K_ff, D_ff, M_ff_inv, w)]))
 
     # --- modal data -------------------------------------------------------------------------------
     @property
@@ -207,25 +210,33 @@ class ArmModel:
 
     def stepper(
         self, h: float, substeps: int, hub_damping: float = 0.0
-    ) -> Callable[[NDArray[np.float64], float], tuple[NDArray[np.float64], bool, float]]:
-        """A fast ``(x, tau) -> (x_next, finite, ddq_r at the start)`` advancing h [s] with tau held
-        (zero-order hold) in ``substeps`` classical RK4 steps; x must be a float64 array. ``hub_damping``
-        [N m s/rad] adds the hub torque -hub_damping dq_r inside the integration (a motor's back-EMF and
-        viscous friction act continuously, not held over the period)."""
-        return partial(_rk4, h / substeps, substeps, float(hub_damping), *self._terms)
+    ) -> Callable[[NDArray[np.float64], float], float]:
+        """A fast ``advance(x, tau) -> ddq_r at the start`` that integrates x (a float64 array) over h [s]
+        in place, with tau held (zero-order hold), in ``substeps`` classical RK4 steps. If the state would
+        become non-finite, x is left unchanged and NaN is returned. ``hub_damping`` [N m s/rad] adds the
+        hub torque -hub_damping dq_r inside the integration (a motor's back-EMF and viscous friction act
+        continuously, not held over the period).
+
+        In place, with scratch space allocated once: a jitted call that returns a new array costs more
+        than the integration of the two-mode arm."""
+        I_t, c = self._terms[0], self._terms[4]
+        work = np.empty(_work_size(self.params.modes))
+        return partial(_advance, h / substeps, substeps, float(hub_damping), I_t, c, self._packed, work)
 
     def respond(self, x0: NDArray[np.float64], tau: NDArray[np.float64], h: float, substeps: int,
                 hub_damping: float = 0.0) -> NDArray[np.float64]:
         """States x_k (rows) at the start of each period k of an open-loop run from x0 with tau[k] held
         over period k (the stepper's integration, for a whole input sequence at once); non-finite rows
         from where the state left the model's range."""
-        return _respond(h / substeps, substeps, float(hub_damping), *self._terms,
-                        np.asarray(x0, dtype=float), np.ascontiguousarray(tau, dtype=float))
+        I_t, c = self._terms[0], self._terms[4]
+        return _respond(h / substeps, substeps, float(hub_damping), I_t, c, self._packed,
+                        np.empty(_work_size(self.params.modes)), np.asarray(x0, dtype=float),
+                        np.ascontiguousarray(tau, dtype=float))
 
     def step(self, x: NDArray[np.float64], tau: float, h: float, substeps: int) -> NDArray[np.float64]:
-        """Advance x by h [s] with tau held; raises ModelError if the state becomes non-finite."""
-        out, finite, _ = self.stepper(h, substeps)(np.asarray(x, dtype=float), float(tau))
-        if not finite:
+        """x advanced by h [s] with tau held (a new array); raises ModelError if it becomes non-finite."""
+        out = np.array(x, dtype=float)
+        if math.isnan(self.stepper(h, substeps)(out, float(tau))):
             raise ModelError(f"state became non-finite integrating from x = {x} with tau = {tau}")
         return out
 
@@ -328,44 +339,63 @@ def _derivative(x, tau, I_t, C_rr, M_ff_inv, w, c, K_ff, D_ff):  # pragma: no co
     return out
 
 
-@numba.njit(cache=True)
-def _rk4(dt, substeps, d_r, I_t, C_rr, M_ff_inv, w, c, K_ff, D_ff, x0, tau):  # pragma: no cover - jitted
-    """Classical RK4, ``substeps`` steps of dt with tau held and the hub damping d_r.
+def _work_size(modes: int) -> int:
+    """Scratch floats of :func:`_advance` for an arm of ``modes`` modes: r_f, k1..k4, y, x_next."""
+    return modes + 6 * 2 * (1 + modes)
 
-    Returns (x, all entries finite, hub acceleration at the start: the first stage's ddq_r, for free)."""
-    m = x0.shape[0]
-    x = x0.copy()
-    r_f = np.empty(C_rr.shape[0])
-    k1, k2, k3, k4, y = np.empty(m), np.empty(m), np.empty(m), np.empty(m), np.empty(m)
+
+@numba.njit(cache=True)
+def _advance(dt, substeps, d_r, I_t, c, packed, work, x, tau):  # pragma: no cover - jitted
+    """Classical RK4, ``substeps`` steps of dt with tau held and the hub damping d_r, from x into x.
+
+    ``packed`` holds C_rr, K_ff, D_ff, M_ff_inv (raveled) and w (ArmModel._packed); ``work`` is scratch of
+    _work_size(modes). Returns the hub acceleration at the start (the first stage's ddq_r, for free); NaN,
+    with x unchanged, if any entry of the result is not finite."""
+    m = x.shape[0]
+    nf = m // 2 - 1
+    sq = nf * nf
+    C_rr = packed[0:sq].reshape((nf, nf))
+    K_ff = packed[sq:2 * sq].reshape((nf, nf))
+    D_ff = packed[2 * sq:3 * sq].reshape((nf, nf))
+    M_ff_inv = packed[3 * sq:4 * sq].reshape((nf, nf))
+    w = packed[4 * sq:4 * sq + nf]
+    r_f = work[0:nf]
+    k1, k2, k3 = work[nf:nf + m], work[nf + m:nf + 2 * m], work[nf + 2 * m:nf + 3 * m]
+    k4, y, xn = work[nf + 3 * m:nf + 4 * m], work[nf + 4 * m:nf + 5 * m], work[nf + 5 * m:nf + 6 * m]
+    for i in range(m):
+        xn[i] = x[i]
     ddq_r0 = 0.0
     for step in range(substeps):
-        _derivative_into(x, tau, d_r, C_rr, K_ff, D_ff, M_ff_inv, w, c, I_t, r_f, k1)
+        _derivative_into(xn, tau, d_r, C_rr, K_ff, D_ff, M_ff_inv, w, c, I_t, r_f, k1)
         if step == 0:
             ddq_r0 = k1[m // 2]
         for i in range(m):
-            y[i] = x[i] + 0.5 * dt * k1[i]
+            y[i] = xn[i] + 0.5 * dt * k1[i]
         _derivative_into(y, tau, d_r, C_rr, K_ff, D_ff, M_ff_inv, w, c, I_t, r_f, k2)
         for i in range(m):
-            y[i] = x[i] + 0.5 * dt * k2[i]
+            y[i] = xn[i] + 0.5 * dt * k2[i]
         _derivative_into(y, tau, d_r, C_rr, K_ff, D_ff, M_ff_inv, w, c, I_t, r_f, k3)
         for i in range(m):
-            y[i] = x[i] + dt * k3[i]
+            y[i] = xn[i] + dt * k3[i]
         _derivative_into(y, tau, d_r, C_rr, K_ff, D_ff, M_ff_inv, w, c, I_t, r_f, k4)
         for i in range(m):
-            x[i] += (dt / 6.0) * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
-    finite = True
+            xn[i] += (dt / 6.0) * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
     for i in range(m):
-        finite = finite and np.isfinite(x[i])
-    return x, finite, ddq_r0
+        if not np.isfinite(xn[i]):
+            return np.nan
+    for i in range(m):
+        x[i] = xn[i]
+    return ddq_r0
 
 
 @numba.njit(cache=True)
-def _respond(dt, substeps, d_r, I_t, C_rr, M_ff_inv, w, c, K_ff, D_ff, x0, tau):  # pragma: no cover
-    out = np.empty((tau.size, x0.size))
+def _respond(dt, substeps, d_r, I_t, c, packed, work, x0, tau):  # pragma: no cover - jitted
+    out = np.full((tau.size, x0.size), np.nan)
     x = x0.copy()
     for k in range(tau.size):
         out[k] = x
-        x = _rk4(dt, substeps, d_r, I_t, C_rr, M_ff_inv, w, c, K_ff, D_ff, x, tau[k])[0]
+        if np.isnan(_advance(dt, substeps, d_r, I_t, c, packed, work, x, tau[k])):
+            break
     return out
 
 

@@ -68,13 +68,13 @@ class Plant:
         if not ok:
             self.rejected_torques += 1
             tau = 0.0
-        x, finite, self.hub_acceleration = self._stepper(self.x, tau + disturbance)
-        if not finite:
+        ddq_r = self._stepper(self.x, tau + disturbance)  # x in place, unchanged if it would be NaN
+        if ddq_r != ddq_r:
             raise ModelError(
                 f"plant state became non-finite at t = {self.t:g} s (tau = {tau!r}, "
                 f"disturbance = {disturbance!r}); the deflection left the model's range"
             )
-        self.x = x
+        self.hub_acceleration = ddq_r
         self.steps += 1
         self.t = self.steps * self.h
         return ok
