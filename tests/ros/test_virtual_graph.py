@@ -20,7 +20,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 
 from flexlink.bag import open_reader
-from flexlink.hw.board_process import ZERO_VOLTS_LINE
+from flexlink.hw.board_process import CLOSED_AT_ZERO_LINE, ZERO_VOLTS_LINE
 from flexlink.ros.tools.launcher import resolve_graph
 from flexlink_hw.bridge_node import BRIDGE_PARAMS
 from flexlink_msgs.msg import BridgeStatus, Reference
@@ -159,7 +159,7 @@ def test_the_rig_container_sigkilled_leaves_the_board_to_put_zero_volts_at_comma
     # once in the output, and again in the launcher's last lines of the container; board time: exact
     found = set(ZERO_VOLTS_LINE.findall(out))
     if not found:
-        assert "virtual board: the link closed at 0 V;" in out, out
+        assert CLOSED_AT_ZERO_LINE in out, out
     else:
         assert len(found) == 1, out
         ((what, ms),) = found

@@ -14,7 +14,7 @@ from dataclasses import asdict
 import pytest
 
 from flexlink.hw.board import BoardError
-from flexlink.hw.board_process import RemoteBoard
+from flexlink.hw.board_process import CLOSED_AT_ZERO_LINE, RemoteBoard
 from flexlink.hw.rig import FLEXGAGE
 from flexlink.hw.virtual import VirtualBoard
 
@@ -131,7 +131,7 @@ def test_a_clean_close_puts_zero_volts_and_ends_the_board_process(capfd):
     board.read()
     board.close()
     assert board._proc is not None and board._proc.returncode == 0
-    assert "virtual board: the link closed at 0 V" in capfd.readouterr().err
+    assert CLOSED_AT_ZERO_LINE in capfd.readouterr().err
     with pytest.raises(BoardError, match="closed"):
         board.read()
     board.close()  # idempotent

@@ -50,6 +50,8 @@ READY = b"ready"
 #: the board process's last line when the link closed with the output on: what put 0 V, and when (board ms)
 ZERO_VOLTS_LINE = re.compile(r"the link closed; (the board watchdog|the command's hold) put 0 V ([\d.]+) ms "
                              r"after the last write")
+#: the board process's last line when the link closed with the output already at 0 V (the bridge put it)
+CLOSED_AT_ZERO_LINE = "virtual board: the link closed at 0 V;"
 START_TIMEOUT = 60.0  # s for the board process to import and compile its physics (a loaded machine)
 READ_TIMEOUT = 1.0  # s without a sample: the board process is gone or stalled
 
@@ -225,7 +227,7 @@ def serve(sock: socket.socket, config: dict[str, Any]) -> str:
                 waited = f"the longest wait for a write with the output on: {longest} of {expiry} periods"
                 if board.volts == 0.0:
                     if zeroed is None:
-                        return f"virtual board: the link closed at 0 V; {waited}"
+                        return f"{CLOSED_AT_ZERO_LINE} {waited}"
                     return (f"virtual board: the link closed; {zeroed[0]} put 0 V "
                             f"{zeroed[1] * h * 1e3:.1f} ms after the last write; {waited}")
                 time.sleep(max(0.0, due - time.monotonic()))
