@@ -81,6 +81,7 @@ from flexlink.ros.convert import (
     to_ns,
 )
 from flexlink.ros.executor import newest_only, one_source
+from flexlink.ros.log import NodeLog
 from flexlink.ros.node_main import run_node
 from flexlink.ros.params import declare_specs
 from flexlink.ros.qos import CONTROL_QOS, INPUT_QOS
@@ -156,6 +157,7 @@ def _needed_inputs(law: Law) -> tuple[str, ...]:
 class ControllerNode(Node):
     def __init__(self, **kwargs) -> None:
         super().__init__("controller", **kwargs)
+        self.log = NodeLog(self)  # rclpy's own logger costs about 1 ms a call (flexlink.ros.log)
         self.p = declare_specs(self, CONTROLLER_PARAMS, read_only=READ_ONLY, check=_check,
                                apply=self._apply)
         self._basis = model_of(self.p)
@@ -176,7 +178,7 @@ class ControllerNode(Node):
         self._rejoin = Rejoin(self.p["rejoin_time"])
         self._held: RefSample | None = None  # the hold point while the reference is stale
         self._line: TimeLine[tuple] = TimeLine(seconds_to_ns(self.p["max_gap"]))  # the states' stamps
-        self._refusals = Refusals(self.get_logger().warning, "input")
+        self._refusals = Refusals(self.log.warning, "input")
         self._cmd_pub = self.create_publisher(Float64, "torque_command", CONTROL_QOS)
         self._status_pub = self.create_publisher(ControllerStatus, "controller/status", CONTROL_QOS)
         # newest sample of each input: a controller that fell behind answers the present, at the newest stamp
@@ -190,8 +192,8 @@ class ControllerNode(Node):
                        self._refusals.refuse)
         gains = ", ".join(f"{public_name(k)} = {v:g}" for k, v in self.law.params.items()
                           if isinstance(v, float | int))
-        self.get_logger().info(f"{self.law.name} law ({gains}); a torque_command per sample from "
-                               f"{', '.join(self._names)}")
+        self.log.info(f"{self.law.name} law ({gains}); a torque_command per sample from "
+                      f"{', '.join(self._names)}")
 
     # --- parameters -----------------------------------------------------------------------------------
     def _make_law(self, values: dict, model: ArmModel) -> Law:
@@ -214,8 +216,8 @@ class ControllerNode(Node):
             return
         law = self._make_law(merged, model)
         if law.name != self.law.name:
-            self.get_logger().info(f"law switched from {self.law.name} to {law.name}, handed over in "
-                                   f"{merged['switch_samples']} samples")
+            self.log.info(f"law switched from {self.law.name} to {law.name}, handed over in "
+                          f"{merged['switch_samples']} samples")
             law = BumplessSwitch(self.law, law, merged["switch_samples"])
         if model is not self.model or law.name != "computed_torque":
             self._observer = None
@@ -336,14 +338,14 @@ class ControllerNode(Node):
                 if self._held is not None:  # references resumed after a hold: back to them, smoothly
                     self._held = None
                     self._rejoin.start(ns, *hub, target)
-                    self.get_logger().warning(
+                    self.log.warning(
                         f"reference resumed: rejoining it from {hub[0] - target.position:+.4f} rad off in "
                         f"{self._rejoin.duration:g} s (rejoin_time)")
                 elif self._computed_ns < ns - seconds_to_ns(self.p["stale_timeout"]):  # the first, too
                     self._resume(ns, *hub, target)
             out = self.law.compute(self._rejoin(ns, target), e, q, dq)
         except ControlError as err:
-            self.get_logger().error(f"no command for t={ns * 1e-9:.6f} s: {err}", throttle_duration_sec=1.0)
+            self.log.error(f"no command for t={ns * 1e-9:.6f} s: {err}", throttle=1.0)
             return
         self._computed_ns = ns
         self._publish(ns, out, stale=hold)
@@ -357,7 +359,7 @@ class ControllerNode(Node):
             self._held = RefSample(q + dq * self._rejoin.duration / 2.0, 0.0, 0.0)
             self._rejoin.start(ns, q, dq, self._held)
             self.stale_count += 1
-            self.get_logger().warning(
+            self.log.warning(
                 f"reference stale (its newest is {(ns - self._inputs['reference'][0]) * 1e-9:.3f} s old; "
                 f"stale_timeout {self.p['stale_timeout']:g} s): stopping the hub at "
                 f"{self._held.position:.4f} rad and holding it until references resume")
@@ -374,7 +376,7 @@ class ControllerNode(Node):
         if self._rejoin.active:
             after = f"after {(ns - self._computed_ns) * 1e-9:.3f} s without a command" if \
                 self._computed_ns >= 0 else "late: the first command"
-            self.get_logger().warning(
+            self.log.warning(
                 f"control resumes {after}: rejoining the reference from {q - ref.position:+.4f} rad off in "
                 f"{self._rejoin.duration:g} s (rejoin_time)")
 
@@ -396,11 +398,11 @@ class ControllerNode(Node):
         self._mismatch_ns = ns
         self.clock_mismatches += 1
         stamps = ", ".join(f"{name} at {entry[0] * 1e-9:.3f} s" for name, entry in needed if entry)
-        self.get_logger().error(
+        self.log.error(
             f"clock-domain mismatch: inputs stamped years apart ({stamps}): some nodes run on simulation "
             "time (/clock of a lockstep plant), others on system time. Start every node next to a lockstep "
             "plant with use_sim_time:=true (flexlink launch does), or run the plant with mode:=realtime; "
-            "commanding zero torque", throttle_duration_sec=5.0)
+            "commanding zero torque", throttle=5.0)
         zero = ControlOutput(self.law.name, 0.0, 0.0, 0.0, 0.0, False, 0.0)
         self._cmd_pub.publish(float64(0.0))
         self._status_pub.publish(controller_status(ns, zero, True))
@@ -419,8 +421,8 @@ class ControllerNode(Node):
             return
         self.stale_count += 1
         ages = ", ".join(f"{name} is {age * 1e-9:.3f} s old" for name, age in stale)
-        self.get_logger().warning(f"stale input ({ages}; stale_timeout {self.p['stale_timeout']:g} s): "
-                                  f"commanding zero torque", throttle_duration_sec=1.0)
+        self.log.warning(f"stale input ({ages}; stale_timeout {self.p['stale_timeout']:g} s): "
+                         f"commanding zero torque", throttle=1.0)
         self._publish(ns, ControlOutput(self.law.name, 0.0, 0.0, 0.0, 0.0, False, 0.0), stale=True)
 
     def _publish(self, ns: int, out: ControlOutput, stale: bool) -> None:

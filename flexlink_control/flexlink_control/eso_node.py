@@ -52,6 +52,7 @@ from flexlink.control.eso import modal_pull
 from flexlink.model.arm import ArmModel, model_of, model_params
 from flexlink.ros.convert import JointSample, MessageError, eso_estimate, joint_sample, seconds_to_ns
 from flexlink.ros.executor import one_source, sole_source
+from flexlink.ros.log import NodeLog
 from flexlink.ros.node_main import run_node
 from flexlink.ros.params import declare_specs
 from flexlink.ros.qos import CONTROL_QOS, INPUT_QOS
@@ -87,12 +88,13 @@ def _pull_changed(changes: dict) -> bool:
 class EsoNode(Node):
     def __init__(self, **kwargs) -> None:
         super().__init__("eso", **kwargs)
+        self.log = NodeLog(self)  # rclpy's own logger costs about 1 ms a call (flexlink.ros.log)
         self.p = declare_specs(self, ESO_PARAMS + NODE_PARAMS, read_only=READ_ONLY, check=_check,
                                apply=self._retune)
         self._basis = model_of(self.p)
         self._pull = modal_pull(ArmModel(self._basis), self.p["observer_modes"], self.p["pull_gain"])
         self.eso: ESO | None = None
-        self._refusals = Refusals(self.get_logger().warning, "joint_states")
+        self._refusals = Refusals(self.log.warning, "joint_states")
         self.gaps = 0  # samples that came more than one period after the last
         self._line: TimeLine[JointSample] = TimeLine(seconds_to_ns(self.p["max_gap"]))
         self._h_ns = seconds_to_ns(self.p["h"])
@@ -112,8 +114,8 @@ class EsoNode(Node):
         modes = self.p["observer_modes"]
         pull = f"the pull of {modes} mode(s) from the model, x {self.p['pull_gain']:g}" if modes else \
             "f estimated (the paper's ESO)"
-        self.get_logger().info(f"ESO omega0 = {self.p['omega0']:g} rad/s, b0 = {self.p['b0']:g}, h = "
-                               f"{self.p['h']:g} s, {pull}; starts at the first joint_states' hub angle")
+        self.log.info(f"ESO omega0 = {self.p['omega0']:g} rad/s, b0 = {self.p['b0']:g}, h = "
+                      f"{self.p['h']:g} s, {pull}; starts at the first joint_states' hub angle")
 
     def _retune(self, changes: dict, merged: dict) -> None:
         self._line.max_gap_ns = seconds_to_ns(merged["max_gap"])
@@ -130,7 +132,7 @@ class EsoNode(Node):
             what = ("only this process's plant is taken, every sample from another process is refused"
                     if sole_source(self._state_sub)
                     else "samples that do not fit the observer's arm are refused")
-            self.get_logger().warning(
+            self.log.warning(
                 f"joint_states has {n} publishers (a second plant, or a bag played on this domain?): {what}")
         self.sources = n
 
@@ -152,7 +154,7 @@ class EsoNode(Node):
             self._reject(f"hub angle {s.q[0]:.4f} rad is {off:+.4f} rad from the observer's {dt:.4f} s "
                          "prediction: not this arm (a second joint_states source?)")
             return False
-        self.get_logger().warning(f"{self._gated} samples in a row did not fit the observer: it restarts")
+        self.log.warning(f"{self._gated} samples in a row did not fit the observer: it restarts")
         self.eso, self._last, self._confirm, self._candidate, self._gated = None, None, True, None, 0
         return True
 
@@ -178,12 +180,12 @@ class EsoNode(Node):
             gap = (sample.ns - self._last_ns) * 1e-9
             if self._last is not None and gap > self.p["max_gap"]:  # a held sample the next one confirmed
                 if gap > RESTART_GAP:
-                    self.get_logger().warning(f"samples resumed {gap:.3f} s after the last: the observer "
-                                              f"restarts at the measured angle")
+                    self.log.warning(f"samples resumed {gap:.3f} s after the last: the observer "
+                                     f"restarts at the measured angle")
                     self.eso = None
                 else:
-                    self.get_logger().warning(f"a gap of {gap:.3f} s in joint_states (beyond max_gap = "
-                                              f"{self.p['max_gap']:g} s): bridged", throttle_duration_sec=1.0)
+                    self.log.warning(f"a gap of {gap:.3f} s in joint_states (beyond max_gap = "
+                                     f"{self.p['max_gap']:g} s): bridged", throttle=1.0)
             self._use(sample)
 
     def _use(self, s: JointSample) -> None:

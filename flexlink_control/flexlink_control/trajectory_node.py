@@ -27,6 +27,7 @@ from sensor_msgs.msg import JointState
 
 from flexlink.ros.convert import ns_to_seconds, reference, seconds_to_ns, to_ns
 from flexlink.ros.executor import one_source
+from flexlink.ros.log import NodeLog
 from flexlink.ros.node_main import run_node
 from flexlink.ros.params import declare_specs
 from flexlink.ros.qos import CONTROL_QOS, INPUT_QOS
@@ -40,18 +41,19 @@ NODE_PARAMS = TRAJECTORY_PARAMS + (MAX_GAP,)  # the profile's, and the time line
 class TrajectoryNode(Node):
     def __init__(self, **kwargs) -> None:
         super().__init__("trajectory", **kwargs)
+        self.log = NodeLog(self)  # rclpy's own logger costs about 1 ms a call (flexlink.ros.log)
         self.p = declare_specs(self, NODE_PARAMS, apply=self._rebuild)
         self.profile = make_trajectory(**self._profile_values(self.p))
         self._origin_ns: int | None = None  # the profile's time 0 (stamp)
         self._running = False  # a state has followed another within max_gap: the origin is fixed
         self._line: TimeLine[int] = TimeLine(seconds_to_ns(self.p["max_gap"]))
-        self._refusals = Refusals(self.get_logger().warning, "joint_states")
+        self._refusals = Refusals(self.log.warning, "joint_states")
         self._pub = self.create_publisher(Reference, "reference", CONTROL_QOS)
         one_source(self.create_subscription(JointState, "joint_states", self._on_state, INPUT_QOS),
                    self._refusals.refuse)
         shown = ", ".join(f"{k} = {self.p[k]:g}" for k in PROFILE_KEYS[self.p["profile"]])
-        self.get_logger().info(f"{self.p['profile']} reference ({shown}); its time 0 is the joint_states "
-                               "the loop starts from")
+        self.log.info(f"{self.p['profile']} reference ({shown}); its time 0 is the joint_states "
+                      "the loop starts from")
 
     @staticmethod
     def _profile_values(values: dict) -> dict:

@@ -69,6 +69,7 @@ from flexlink.hw.safety import Limits, SafetyError
 from flexlink.params import ParamSpec
 from flexlink.ros.convert import header, joint_names, joint_state, summary_values
 from flexlink.ros.executor import newest_only, superseded
+from flexlink.ros.log import NodeLog
 from flexlink.ros.node_main import run_node
 from flexlink.ros.params import declare_specs
 from flexlink.ros.qos import CONTROL_QOS, INPUT_QOS
@@ -128,6 +129,7 @@ class BridgeNode(Node):
 
     def __init__(self, **kwargs) -> None:
         super().__init__("hardware_bridge", **kwargs)
+        self.log = NodeLog(self)  # rclpy's own logger costs about 1 ms a call (flexlink.ros.log)
         self.p = declare_specs(self, BRIDGE_PARAMS, read_only=READ_ONLY, check=_check, apply=self._apply)
         p = self.p
         self._rt = RealtimeSettings.of(p)  # refuses a bad cpu_affinity at start-up
@@ -158,7 +160,7 @@ class BridgeNode(Node):
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._loop, name="bridge-loop", daemon=True)
         self._thread.start()
-        self.get_logger().info(
+        self.log.info(
             f"{p['board']} board, h = {p['h']:g} s, disarmed at 0 V; "
             f"voltage_limit = {p['voltage_limit']:g} V, command_timeout = {p['command_timeout']:g} s; "
             "the run starts when the graph is connected"
@@ -188,10 +190,10 @@ class BridgeNode(Node):
                     and self._state_pub.get_subscription_count() >= self.p["min_subscribers"]:
                 self._started = time.monotonic()
                 self.phase = "running"  # read by the loop thread: _started is set first
-                self.get_logger().info("graph connected: the run starts")
+                self.log.info("graph connected: the run starts")
         elif publishers > 1 and self.bridge.supervisor.armed:
             self.bridge.disarm()
-            self.get_logger().error(f"command conflict: {publishers} publishers on torque_command; disarmed")
+            self.log.error(f"command conflict: {publishers} publishers on torque_command; disarmed")
 
     def _on_arm(self, request: SetBool.Request, response: SetBool.Response) -> SetBool.Response:
         if not request.data:
@@ -203,7 +205,7 @@ class BridgeNode(Node):
                 response.success, response.message = True, "armed"
             except SafetyError as err:
                 response.success, response.message = False, str(err)
-        self.get_logger().info(f"arm request {request.data}: {response.message}")
+        self.log.info(f"arm request {request.data}: {response.message}")
         return response
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
@@ -215,7 +217,7 @@ class BridgeNode(Node):
                                 else "no fault was latched")
         except SafetyError as err:
             response.success, response.message = False, str(err)
-        self.get_logger().info(f"reset request: {response.message}")
+        self.log.info(f"reset request: {response.message}")
         return response
 
     # --- the loop (its own thread) ----------------------------------------------------------------------
@@ -223,7 +225,7 @@ class BridgeNode(Node):
         code = 0
         problems = apply_realtime(self._rt)
         if problems:
-            self.get_logger().warning(problems_message(problems))
+            self.log.warning(problems_message(problems))
         try:
             self.bridge.start()
             block = -1
@@ -240,7 +242,7 @@ class BridgeNode(Node):
                 if self._run(now, frame):
                     break
         except Exception as err:  # noqa: BLE001 - whatever stops the loop, the output goes to 0 V and exit is 1
-            self.get_logger().error(f"bridge loop stopped: {err}; output 0 V")
+            self.log.error(f"bridge loop stopped: {err}; output 0 V")
             code = 1
         finally:
             self._close()
@@ -250,9 +252,9 @@ class BridgeNode(Node):
                     self._publish(final)  # the last status says 0 V, disarmed
                 self.phase = "done"
                 self._say_notes()  # those the executor has not said (the loop has ended: nothing waits now)
-                self.get_logger().info("run summary " + json.dumps(summary_values(self.summary())))
+                self.log.info("run summary " + json.dumps(summary_values(self.summary())))
             except Exception as err:  # noqa: BLE001 - at 0 V already; the node must still end, with exit 1
-                self.get_logger().error(f"bridge stop: {err!r} after 0 V; the node ends")
+                self.log.error(f"bridge stop: {err!r} after 0 V; the node ends")
                 code = 1
             finally:
                 if not self.done.done():
@@ -311,25 +313,18 @@ class BridgeNode(Node):
         self._say.trigger()
 
     def _say_notes(self) -> None:
-        log = self.get_logger()
         while True:
             try:
                 level, text = self._notes.popleft()
             except IndexError:  # said (at the loop's end both threads may be saying them)
                 return
-            # one call site per severity: rclpy refuses a site whose severity changes between calls
-            if level == "error":
-                log.error(text)
-            elif level == "warning":
-                log.warning(text)
-            else:
-                log.info(text)
+            getattr(self.log, level)(text)
 
     def _close(self) -> None:
         try:
             self.bridge.close()
         except FlexlinkError as err:
-            self.get_logger().error(f"closing the board: {err}")
+            self.log.error(f"closing the board: {err}")
 
     def summary(self) -> dict:
         """Counters of the run; command_gap_ms_* are the intervals between torque commands (what

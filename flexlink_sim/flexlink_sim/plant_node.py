@@ -69,6 +69,7 @@ from flexlink.ros.convert import (
     to_ns,
 )
 from flexlink.ros.executor import LeanExecutor, Periodic, newest_only, one_source, superseded
+from flexlink.ros.log import NodeLog
 from flexlink.ros.node_main import run_node
 from flexlink.ros.params import declare_specs
 from flexlink.ros.qos import CLOCK_QOS, CONTROL_QOS, INPUT_QOS, SUMMARY_QOS
@@ -112,6 +113,7 @@ SENT_KEPT = 256  # realtime: published samples remembered to match late controll
 class PlantNode(Node):
     def __init__(self, **kwargs) -> None:
         super().__init__("plant", **kwargs)
+        self.log = NodeLog(self)  # rclpy's own logger costs about 1 ms a call (flexlink.ros.log)
         self.p = declare_specs(self, PLANT_PARAMS, read_only=READ_ONLY, apply=self._apply)
         p = self.p
         self.arm = ArmParameters.from_values(**{s.name: p[s.name] for s in ARM_PARAMS})
@@ -140,7 +142,7 @@ class PlantNode(Node):
             # which the observer refused as beyond max_gap)
             problems = apply_realtime(RealtimeSettings(lock_memory=True))
             if problems:
-                self.get_logger().warning(problems_message(problems))
+                self.log.warning(problems_message(problems))
             self._rt = dataclasses.replace(self._rt, lock_memory=False)
         self._loop: PeriodicLoop | Periodic | None = None
         self._lock = threading.RLock()  # one period's integration vs a payload change or a command
@@ -162,8 +164,8 @@ class PlantNode(Node):
         self.stats = dict(samples=0, rejected_torques=0, unexpected_commands=0, deadline_misses=0,
                           overruns=0, command_timeouts=0)
         self.latencies = Durations()
-        self._torque_refusals = Refusals(self.get_logger().warning, "torque_command")
-        self.get_logger().info(
+        self._torque_refusals = Refusals(self.log.warning, "torque_command")
+        self.log.info(
             f"{p['mode']} plant, h = {p['h']:g} s, {self._n - 1} modes, "
             f"duration = {p['duration']:g} s; time starts when the graph is connected")
 
@@ -173,7 +175,7 @@ class PlantNode(Node):
         if payload:
             with self._lock:
                 self.plant.set_payload(**payload)  # ParameterError / ModelError refuse the change
-            self.get_logger().info(f"payload changed at t = {self.plant.t:.3f} s: {payload}")
+            self.log.info(f"payload changed at t = {self.plant.t:.3f} s: {payload}")
 
     # --- start and watchdog (steady clock, 10 Hz) -----------------------------------------------------
     def _graph_missing(self) -> str:
@@ -210,7 +212,7 @@ class PlantNode(Node):
     def _report(self, now: float, message: str) -> None:
         if now - self._since >= STALL_AFTER_S and now - self._last_report >= STALL_REPEAT_S:
             self._last_report = now
-            self.get_logger().warning(message)
+            self.log.warning(message)
 
     # --- the loop ----------------------------------------------------------------------------------------
     def _publish_state(self) -> None:
@@ -257,7 +259,7 @@ class PlantNode(Node):
         try:
             self.plant.advance(tau, self.p["disturbance_std"] * self._draws.disturbance(k))
         except ModelError as err:
-            self.get_logger().error(str(err))
+            self.log.error(str(err))
             self._finish(1)
             return False
         self.applied = tau
@@ -277,7 +279,7 @@ class PlantNode(Node):
         if self.phase == "closing":
             self.phase = "running"
             self._wall_start = now
-            self.get_logger().info("loop closed: time starts")
+            self.log.info("loop closed: time starts")
         if self._final is not None and self.plant.steps >= self._final:
             self._finish(0)
         elif self._lockstep:
@@ -298,7 +300,7 @@ class PlantNode(Node):
             self._wall_start = self._loop.start_time
 
     def _rt_problems(self, problems) -> None:
-        self.get_logger().warning(problems_message(problems))
+        self.log.warning(problems_message(problems))
 
     def _on_status(self, msg: ControllerStatus) -> None:
         if self._lockstep or self.phase != "running":
@@ -329,12 +331,12 @@ class PlantNode(Node):
             if not self._timed_out:
                 self._timed_out = True
                 self.stats["command_timeouts"] += 1
-                self.get_logger().warning(
+                self.log.warning(
                     f"no torque_command for {timeout:g} s: motor at 0 V (back-EMF brake) until commands "
-                    f"resume ({self.stats['command_timeouts']} timeouts so far)", throttle_duration_sec=1.0)
+                    f"resume ({self.stats['command_timeouts']} timeouts so far)", throttle=1.0)
         elif self._timed_out:
             self._timed_out = False
-            self.get_logger().info("torque_command resumed")
+            self.log.info("torque_command resumed")
         with self._lock:
             for _ in range(periods):
                 tau = -self.p["motor_brake"] * self.plant.dq[0] if self._timed_out else self._hold
@@ -367,7 +369,7 @@ class PlantNode(Node):
         self.phase = "done"
         self._waiting = False
         summary = summary_values(self.summary())
-        self.get_logger().info("run summary " + json.dumps(summary))
+        self.log.info("run summary " + json.dumps(summary))
         status = DiagnosticStatus(
             level=DiagnosticStatus.OK if code == 0 else DiagnosticStatus.ERROR, name=self.get_name(),
             message="run finished" if code == 0 else "run failed", hardware_id="flexlink_sim",

@@ -117,8 +117,7 @@ class TimeLine(Generic[T]):
 
 class Refusals:
     """Refused inputs, counted, and said at most once per ``period`` s (the count since, and the latest
-    reason): a flood of bad messages must not cost the loop a log call each (rclpy's throttled logging
-    costs about 0.4 ms a call even when it prints nothing)."""
+    reason): a flood of bad messages must not flood the log, and a line says how many it stands for."""
 
     def __init__(self, say: Callable[[str], None], what: str, period: float = 1.0) -> None:
         self._say, self._what, self._period = say, what, period

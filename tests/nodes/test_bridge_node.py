@@ -302,8 +302,7 @@ def test_a_failure_after_0_v_on_the_way_out_still_ends_the_node_with_exit_1(ros,
 
 
 class _Said:
-    """A logger that notes which thread said each line and passes it on (a call site per severity, as
-    rclpy requires)."""
+    """A node's log that notes which thread said each line and passes it on."""
 
     def __init__(self, logger) -> None:
         self._logger = logger
@@ -334,8 +333,7 @@ def test_the_loop_thread_says_nothing_itself_and_takes_the_gil_back_within_a_ten
     before = sys.getswitchinterval()
     status = ros.recorder(BridgeStatus, "hardware_bridge/status")
     node = ros.make(BridgeNode, min_subscribers=0, command_timeout=TIMEOUT)
-    said = _Said(node.get_logger())
-    node.get_logger = lambda: said
+    said = node.log = _Said(node.log)
     ros.add(node)
     assert sys.getswitchinterval() <= 0.1 * H
     cmd = Commander(ros, tau=0.01)

@@ -104,6 +104,27 @@ def test_stale_input_commands_zero_torque_and_is_flagged_until_fresh_inputs_retu
     assert node.stale_count == 1
 
 
+def test_a_stream_of_stale_samples_is_said_once_a_second_without_rclpys_caller_lookup(ctl, monkeypatch):
+    """Every stale sample is answered with zero torque; its warning is said once per throttle period, and no
+    call walks the stack as rclpy's logger does (flexlink.ros.log: about 1 ms a call, which starved a rig
+    that had fallen behind)."""
+    import time
+
+    import rclpy.impl.rcutils_logger as rcutils_logger
+
+    looked_up = []
+    monkeypatch.setattr(rcutils_logger, "CallerId", lambda *a: looked_up.append(a))
+    node, io = ctl
+    io.send(1000 * MS)
+    io.status_number(1)
+    said, start = node.log.calls, time.monotonic()
+    for k in range(1, 31):
+        io.send((1060 + k) * MS, est=None, ref=None)  # states alone, 61-90 ms on (stale_timeout 50 ms)
+        assert io.status_number(1 + k).stale
+    assert 1 <= node.log.calls - said <= 1 + int(time.monotonic() - start)  # throttle 1 s
+    assert node.stale_count == 30 and looked_up == []
+
+
 def test_a_stale_reference_alone_stops_the_hub_smoothly_and_holds_it_until_references_resume(ros, ctl):
     # the trajectory stopped mid-move while the estimate and the state keep coming: zero torque would let
     # the hub coast (2.2 rad in a 5 s stop); the law stops it instead, from the angle and rate it acts on, to
