@@ -157,7 +157,7 @@ def _needed_inputs(law: Law) -> tuple[str, ...]:
 class ControllerNode(Node):
     def __init__(self, **kwargs) -> None:
         super().__init__("controller", **kwargs)
-        self.log = NodeLog(self)  # rclpy's own logger costs about 1 ms a call (flexlink.ros.log)
+        self.log = NodeLog(self)
         self.p = declare_specs(self, CONTROLLER_PARAMS, read_only=READ_ONLY, check=_check,
                                apply=self._apply)
         self._basis = model_of(self.p)

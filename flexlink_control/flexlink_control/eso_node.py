@@ -88,7 +88,7 @@ def _pull_changed(changes: dict) -> bool:
 class EsoNode(Node):
     def __init__(self, **kwargs) -> None:
         super().__init__("eso", **kwargs)
-        self.log = NodeLog(self)  # rclpy's own logger costs about 1 ms a call (flexlink.ros.log)
+        self.log = NodeLog(self)
         self.p = declare_specs(self, ESO_PARAMS + NODE_PARAMS, read_only=READ_ONLY, check=_check,
                                apply=self._retune)
         self._basis = model_of(self.p)

@@ -41,7 +41,7 @@ NODE_PARAMS = TRAJECTORY_PARAMS + (MAX_GAP,)  # the profile's, and the time line
 class TrajectoryNode(Node):
     def __init__(self, **kwargs) -> None:
         super().__init__("trajectory", **kwargs)
-        self.log = NodeLog(self)  # rclpy's own logger costs about 1 ms a call (flexlink.ros.log)
+        self.log = NodeLog(self)
         self.p = declare_specs(self, NODE_PARAMS, apply=self._rebuild)
         self.profile = make_trajectory(**self._profile_values(self.p))
         self._origin_ns: int | None = None  # the profile's time 0 (stamp)

@@ -129,7 +129,7 @@ class BridgeNode(Node):
 
     def __init__(self, **kwargs) -> None:
         super().__init__("hardware_bridge", **kwargs)
-        self.log = NodeLog(self)  # rclpy's own logger costs about 1 ms a call (flexlink.ros.log)
+        self.log = NodeLog(self)
         self.p = declare_specs(self, BRIDGE_PARAMS, read_only=READ_ONLY, check=_check, apply=self._apply)
         p = self.p
         self._rt = RealtimeSettings.of(p)  # refuses a bad cpu_affinity at start-up

@@ -113,7 +113,7 @@ SENT_KEPT = 256  # realtime: published samples remembered to match late controll
 class PlantNode(Node):
     def __init__(self, **kwargs) -> None:
         super().__init__("plant", **kwargs)
-        self.log = NodeLog(self)  # rclpy's own logger costs about 1 ms a call (flexlink.ros.log)
+        self.log = NodeLog(self)
         self.p = declare_specs(self, PLANT_PARAMS, read_only=READ_ONLY, apply=self._apply)
         p = self.p
         self.arm = ArmParameters.from_values(**{s.name: p[s.name] for s in ARM_PARAMS})

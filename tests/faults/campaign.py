@@ -1391,34 +1391,55 @@ def _storm_calls(env: dict[str, str]) -> tuple[dict[str, int], float | None, flo
     return answers, final, applied
 
 
+STORM_COST = 0.001  # of the deadlines: the median over STORM_PAIRS of the cost against the pair's quiet run
+# one storm run judged against one quiet run 40 s apart measured the hour: 0.9981 against 0.9996 in a slow
+# one (the campaign of e3c14c9), 0.9999 against 0.9998 and 1.0 against 0.9999 in the next fast one
+STORM_PAIRS = 3
+
+
+def _storm_run(storm: bool) -> tuple[float, tuple | None]:
+    """Deadline hit rate of a 16 s realtime run, and the storm's (answers, last valid Ks, Ks held) when
+    ``storm``: :func:`_storm_calls` from time start."""
+    with domain() as env:
+        g = Graph(env, "sim_robust_adrc", "--mode", "realtime", "--duration", "16")
+        try:
+            g.until(LOOP_CLOSED)
+            calls = _storm_calls(env) if storm else None
+            code = g.finish()
+        finally:
+            kill_domain(env["ROS_DOMAIN_ID"])
+        if code != 0:
+            raise RuntimeError(f"the {'storm' if storm else 'quiet'} run failed:\n{g.output[-2000:]}")
+        s = g.run.summary("plant")
+        return 1.0 - s["deadline_misses"] / s["steps"], calls
+
+
 @case(
     "params",
-    "200 set_parameters calls/s for 10 s on the controller during a realtime run, valid and invalid mixed",
-    "valid applied in order, invalid refused with reasons; deadline hit rate within 0.1 % of the quiet run",
-    injected=2000,
+    f"200 set_parameters calls/s for 10 s on the controller during a realtime run, valid and invalid mixed, "
+    f"{STORM_PAIRS} runs, each paired with a quiet one",
+    f"valid applied in order, invalid refused with reasons; the loop loses <= {STORM_COST:g} of its "
+    "deadlines against the quiet run of its pair (median of the pairs)",
+    injected=2000 * STORM_PAIRS,
 )
 def _storm() -> Outcome:
-    rates = {}
-    for storm in (False, True):
-        with domain() as env:
-            g = Graph(env, "sim_robust_adrc", "--mode", "realtime", "--duration", "16")
-            try:
-                g.until(LOOP_CLOSED)
-                if storm:
-                    answers, final, applied = _storm_calls(env)
-                code = g.finish()
-            finally:
-                kill_domain(env["ROS_DOMAIN_ID"])
-            s = g.run.summary("plant")
-            rates[storm] = 1.0 - s["deadline_misses"] / s["steps"]
-    drop = rates[False] - rates[True]
-    ok = answers["wrong"] == 0 and answers["none"] == 0 and applied == final and drop <= 0.001 and code == 0
+    pairs, storms = [], []
+    for _ in range(STORM_PAIRS):  # alternated: a pair shares the hour
+        quiet, _ = _storm_run(False)
+        stormed, calls = _storm_run(True)
+        pairs.append((quiet, stormed))
+        storms.append(calls)
+    cost = statistics.median(quiet - stormed for quiet, stormed in pairs)
+    answers = {k: sum(a[k] for a, _, _ in storms) for k in storms[0][0]}
+    held = all(applied == final for _, final, applied in storms)
+    ok = answers["wrong"] == 0 and answers["none"] == 0 and held and cost <= STORM_COST
     return Outcome(
         f"{answers['ok']} valid applied, {answers['refused']} invalid refused with a reason, "
-        f"{answers['wrong']} wrong, {answers['none']} unanswered; final Ks {applied:g} (last valid "
-        f"{final:g}); hit rate {rates[True]:.4f} vs quiet {rates[False]:.4f}",
+        f"{answers['wrong']} wrong, {answers['none']} unanswered; final Ks the last valid one in "
+        f"{sum(a == f for _, f, a in storms)} of {STORM_PAIRS}; median cost {cost:+.4f} (hit storm vs quiet: "
+        + ", ".join(f"{s:.4f} vs {q:.4f}" for q, s in pairs) + ")",
         ok,
-        {"hit_rate_storm": rates[True], "hit_rate_quiet": rates[False]},
+        {"cost": cost, "hit_rates": pairs},
     )
 
 
