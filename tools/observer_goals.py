@@ -50,24 +50,36 @@ run measured exactly.
   counts keeps changing its torque at rest.
 - tau std and its peak: the torque's standard deviation and spectral peak over the final 10 s of the 60 s
   runs, the oscillation at rest.
-- Stable hub gain: the gains on the measured hub angle (0.05 steps) for which the linearised loop is
-  stable. A quantiser's describing-function gain reaches 4/pi = 1.27, so an upper end below that predicts
-  a limit cycle ([stability.md](stability.md), "A quantised encoder at rest").
+- Stable hub gain: the gains N on the measured hub angle (0.05 steps) for which the linearised loop is
+  stable. A quantiser's describing-function gain spans (0, 4/pi = 1.27], so an interval that ends inside
+  it predicts a limit cycle; predicted cycle: the frequency of the pole that leaves the unit circle below
+  the lower end ([stability.md](stability.md), "A quantised encoder at rest"). Every loop here has one:
+  the hub's double integrator and the ESO's extended state are three poles at z = 1 when N is 0.
 """
 REST_WINDOW = 5.0  # s: the final window of the torque's rest figure
 TAIL_WINDOW = 10.0  # s: the final window of the torque's oscillation (its standard deviation and peak)
 HUB_GAINS = np.round(np.arange(0.05, 2.001, 0.05), 2)  # the describing-function gains searched
 
 
-def hub_gain_range(config: RunConfig) -> tuple[float, float]:
+def hub_gain_range(config: RunConfig) -> tuple[float, float, float | None]:
     """The connected interval of gains N (on HUB_GAINS) on the measured hub angle around N = 1 for which the
-    linearised loop is stable: a quantiser's describing-function gain spans (0, 4/pi], so where the
-    interval ends inside it the describing function predicts a limit cycle (docs/stability.md)."""
+    linearised loop is stable, and the frequency [Hz] of the pole that leaves the unit circle below its
+    lower end (None: stable down to the grid's first gain).
+
+    Only the hub angle's column of the observer map is scaled: the quantiser is on the encoder, not on the
+    gauge's modal states (scaling the whole map, the gauge's row too, once put an upper end of 1.05 on a
+    loop stable to 2). A quantiser's describing-function gain spans (0, 4/pi], so an interval that ends
+    inside it predicts a limit cycle at that pole's frequency (docs/stability.md)."""
     loop = build_loop(config)
+    ao, _, bu = loop.observer
+    hub = np.zeros_like(loop.measured())
+    hub[:, 0] = loop.measured()[:, 0]
+
+    def matrix(g: float) -> np.ndarray:
+        return dataclasses.replace(loop, observer=(ao, loop.measured() + (g - 1.0) * hub, bu)).matrix()
 
     def stable(g: float) -> bool:
-        return spectral_radius(dataclasses.replace(loop, observer=(
-            loop.observer[0], np.asarray(loop.observer[1]) * g, loop.observer[2])).matrix()) < 1.0 - 1e-9
+        return spectral_radius(matrix(g)) < 1.0 - 1e-9
 
     i = int(np.argmin(np.abs(HUB_GAINS - 1.0)))
     lo = hi = i
@@ -75,7 +87,11 @@ def hub_gain_range(config: RunConfig) -> tuple[float, float]:
         lo -= 1
     while hi < len(HUB_GAINS) - 1 and stable(HUB_GAINS[hi + 1]):
         hi += 1
-    return float(HUB_GAINS[lo]), float(HUB_GAINS[hi])
+    cycle = None
+    if lo > 0:
+        z = np.linalg.eigvals(matrix(HUB_GAINS[lo - 1]))
+        cycle = float(abs(np.angle(z[np.argmax(np.abs(z))])) / (2.0 * np.pi * config.sim["h"]))
+    return float(HUB_GAINS[lo]), float(HUB_GAINS[hi]), cycle
 
 
 def measure(law: str, case: str, counts: int) -> dict[str, float | None]:
@@ -87,7 +103,7 @@ def measure(law: str, case: str, counts: int) -> dict[str, float | None]:
     tail = res.tau[res.t >= res.t[-1] - TAIL_WINDOW]  # at rest in the 60 s runs (the move ends at 5 s)
     spectrum = np.abs(np.fft.rfft(tail - tail.mean()))
     at_rest = res.t[-1] >= 2 * TAIL_WINDOW
-    lo, hi = hub_gain_range(config)
+    lo, hi, cycle = hub_gain_range(config)
     return {
         "q_r_rmse": m["q_r"]["RMSE"],
         "du_rms": rmse(du),
@@ -100,6 +116,7 @@ def measure(law: str, case: str, counts: int) -> dict[str, float | None]:
         if at_rest else None,
         "hub_gain_low": lo,
         "hub_gain_high": hi,
+        "cycle_hz": cycle,
     }
 
 
@@ -110,13 +127,14 @@ def _g(value: float | None) -> str:
 def table(rows: list[dict]) -> str:
     head = ("| law | case | measurement | q_r RMSE [mrad] | du RMS [N m] | du RMS, final 5 s [N m] "
             "| max abs tau [N m] | q_r SSE [mrad] | q_f1 SSE [m] | tau std, final 10 s [N m] | its peak [Hz] "
-            "| stable hub gain |")
-    out = [head, "|" + "---|" * 12]
+            "| stable hub gain | predicted cycle [Hz] |")
+    out = [head, "|" + "---|" * 13]
     for r in rows:
         out.append(f"| {r['law']} | {r['case']} | {r['measurement']} | {r['q_r_rmse'] * 1e3:.3f} "
                    f"| {r['du_rms']:.2g} | {r['du_rms_rest']:.2g} | {r['tau_max']:.3f} "
                    f"| {r['q_r_sse'] * 1e3:.3g} | {r['q_f1_sse']:.2g} | {_g(r['tau_std_tail'])} "
-                   f"| {_g(r['tau_peak_hz'])} | {r['hub_gain_low']:.2f}-{r['hub_gain_high']:.2f} |")
+                   f"| {_g(r['tau_peak_hz'])} | {r['hub_gain_low']:.2f}-{r['hub_gain_high']:.2f} "
+                   f"| {_g(r['cycle_hz'])} |")
     return "\n".join(out)
 
 
