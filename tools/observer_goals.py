@@ -72,11 +72,12 @@ def hub_gain_range(config: RunConfig) -> tuple[float, float, float | None]:
     inside it predicts a limit cycle at that pole's frequency (docs/stability.md)."""
     loop = build_loop(config)
     ao, _, bu = loop.observer
-    hub = np.zeros_like(loop.measured())
-    hub[:, 0] = loop.measured()[:, 0]
+    ly = loop.measured()
 
     def matrix(g: float) -> np.ndarray:
-        return dataclasses.replace(loop, observer=(ao, loop.measured() + (g - 1.0) * hub, bu)).matrix()
+        scaled = ly.copy()
+        scaled[:, 0] *= g  # the encoder's column only
+        return dataclasses.replace(loop, observer=(ao, scaled, bu)).matrix()
 
     def stable(g: float) -> bool:
         return spectral_radius(matrix(g)) < 1.0 - 1e-9

@@ -1431,12 +1431,12 @@ def _storm() -> Outcome:
         storms.append(calls)
     cost = statistics.median(quiet - stormed for quiet, stormed in pairs)
     answers = {k: sum(a[k] for a, _, _ in storms) for k in storms[0][0]}
-    held = all(applied == final for _, final, applied in storms)
-    ok = answers["wrong"] == 0 and answers["none"] == 0 and held and cost <= STORM_COST
+    held = sum(applied == final for _, final, applied in storms)  # the last valid Ks is the one held
+    ok = answers["wrong"] == 0 and answers["none"] == 0 and held == STORM_PAIRS and cost <= STORM_COST
     return Outcome(
         f"{answers['ok']} valid applied, {answers['refused']} invalid refused with a reason, "
         f"{answers['wrong']} wrong, {answers['none']} unanswered; final Ks the last valid one in "
-        f"{sum(a == f for _, f, a in storms)} of {STORM_PAIRS}; median cost {cost:+.4f} (hit storm vs quiet: "
+        f"{held} of {STORM_PAIRS}; median cost {cost:+.4f} (hit storm vs quiet: "
         + ", ".join(f"{s:.4f} vs {q:.4f}" for q, s in pairs) + ")",
         ok,
         {"cost": cost, "hit_rates": pairs},
