@@ -84,17 +84,25 @@ class Run:
         return out
 
     def wait(self, mark_after: str, timeout: float = 900) -> int:
-        """Read the output to the end; CPU is sampled from the line containing ``mark_after`` to 2 s
-        before the end of the run (``--duration``) as the difference of /proc counters."""
+        """Read the output to the end; each process's CPU is sampled from the line containing ``mark_after``
+        (or from now, if a caller read that line already) to the first "run summary" line, as the
+        difference of /proc counters."""
         assert self.popen.stdout is not None
-        marked = False
+
+        def mark() -> None:
+            now = time.monotonic()
+            self._cpu = {name: (now, ticks) for name, pid in self.children().items()
+                         if (ticks := _ticks(pid)) is not None}
+
+        # a caller that read the output up to some line first may have read the mark already
+        marked = any(mark_after in line for line in self.lines)
+        if marked:
+            mark()
         for line in self.popen.stdout:
             self.lines.append(line)
             if not marked and mark_after in line:
                 marked = True
-                now = time.monotonic()
-                self._cpu = {name: (now, ticks) for name, pid in self.children().items()
-                             if (ticks := _ticks(pid)) is not None}
+                mark()
             if marked and "run summary" in line and not self.cpu_ms_per_s:
                 tick = os.sysconf("SC_CLK_TCK")
                 for name, pid in self.children().items():

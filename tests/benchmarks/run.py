@@ -243,9 +243,12 @@ def _recorded(seconds: float, view: bool) -> dict:
             summary, cpu = run.summary("plant"), run.cpu_ms_per_s
         counts, published = _bag_counts(bag)
     graph_cpu = sum(cpu.values())
-    return dict(rate=_rate(summary), summary=summary, cpu=cpu, graph_cpu=graph_cpu,
+    launch_cpu = sum(v for k, v in cpu.items() if k != "client")  # the launch's processes only
+    # lost: None if the bag lacks the plant's run summary (its count of the samples published)
+    return dict(rate=_rate(summary), summary=summary, cpu=cpu, graph_cpu=graph_cpu, launch_cpu=launch_cpu,
                 cpu_us_per_sample=graph_cpu * 1e3 / max(summary["steps"] / summary["wall_time"], 1.0),
-                lost=(published or 0) - counts.get("/joint_states", 0), published=published)
+                lost=None if published is None else published - counts.get("/joint_states", 0),
+                published=published, recorded=counts.get("/joint_states", 0))
 
 
 def bench_realtime(seconds: float = 60.0, pairs: int = 2) -> None:
@@ -266,7 +269,9 @@ def bench_realtime(seconds: float = 60.0, pairs: int = 2) -> None:
          goal=">= 0.999, p99 <= 0.5 ms, worst <= 3 ms, 0 lost, graph CPU (view, client too) <= 250 ms/s",
          runs=[r["rate"] for r in watched], latency_ms_p50=s["latency_ms_p50"],
          latency_ms_p99=s["latency_ms_p99"], latency_ms_max=s["latency_ms_max"],
-         recorder_lost=[r["lost"] for r in watched], graph_cpu_ms_per_s=round(best["graph_cpu"]),
+         recorder_lost=[r["lost"] for r in watched], recorded=[r["recorded"] for r in watched],
+         published=[r["published"] for r in watched], graph_cpu_ms_per_s=round(best["graph_cpu"]),
+         launch_cpu_ms_per_s=round(best["launch_cpu"]),
          cpu_us_per_sample=round(best["cpu_us_per_sample"], 1),
          cpu_ms_per_s={k: round(v) for k, v in best["cpu"].items()}, calibration_s=calibrations)
     emit("view_cost_deadline_hit_rate", statistics.median(r["rate"] for r in watched), "fraction",

@@ -245,26 +245,46 @@ def test_a_late_transient_local_subscription_gets_the_history_once_and_then_each
     assert [m.data for m in got] == [1.0, 2.0, 3.0]
 
 
-def test_a_publish_from_another_thread_wakes_the_spinning_executor(world):
+def test_a_publish_from_another_thread_wakes_the_spinning_executor_without_an_rcl_wait(world):
     a = world.node("a")
     pub = a.create_publisher(Float64, "x", CONTROL_QOS)
     got: list = []
     a.create_subscription(Float64, "x", got.append, 10)
+    heard: list = []
+    a.create_subscription(Float64, "y", heard.append, 10)
+    far = world.far.create_publisher(Float64, "y", CONTROL_QOS)
     executor = LeanExecutor(context=world.context, max_wait=30.0)  # only a wake ends its wait early
     executor.add_node(a)
     spinning = threading.Thread(target=executor.spin, daemon=True)
     spinning.start()
+
+    def delivered(n: int, to: list, what: str) -> None:
+        deadline = time.monotonic() + TIMEOUT_S
+        while len(to) < n:
+            assert time.monotonic() < deadline, f"{what} not delivered"
+            time.sleep(0.001)
+
     try:
-        for k in range(5):
+        pub.publish(float64(0))
+        delivered(1, got, "message 0")
+        waits = executor.rcl_waits
+        for k in range(1, 21):
             pub.publish(float64(k))
-            deadline = time.monotonic() + TIMEOUT_S
-            while len(got) <= k:
-                assert time.monotonic() < deadline, f"message {k} not delivered"
-                time.sleep(0.001)
+            delivered(k + 1, got, f"message {k}")
+        # asleep on the wait thread's condition, a publish from this thread pokes it: no rcl_wait returns
+        # for it (each costs about 100 us of CPU, once per sample on the bridge's loop thread)
+        assert executor.rcl_waits - waits <= 1
+        # and the wait thread still hands a DDS message over
+        wait_for_match = time.monotonic() + TIMEOUT_S
+        while far.get_subscription_count() < 1:
+            assert time.monotonic() < wait_for_match, "far publisher not matched"
+            time.sleep(0.001)
+        far.publish(float64(99))
+        delivered(1, heard, "the DDS message")
     finally:
         executor.shutdown()
         spinning.join(TIMEOUT_S)
-    assert [m.data for m in got] == [0.0, 1.0, 2.0, 3.0, 4.0]
+    assert [m.data for m in got] == [float(k) for k in range(21)] and [m.data for m in heard] == [99.0]
 
 
 def test_audit_names_a_callback_that_modifies_a_shared_message(world):

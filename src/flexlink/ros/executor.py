@@ -15,8 +15,13 @@ trivial nodes: 950 lockstep steps/s, 6 % of realtime deadlines met). This execut
   thread of its own (:class:`~flexlink.ros.wait_thread.WaitThread`) block in rcl_wait and sleeps on a
   condition variable: an rcl_wait costs about 100 us of CPU on Fast DDS whatever it waits for, a timed wait
   on a lock what a sleep does (the realtime container: 500 -> 425 ms of CPU per second at 1 kHz, alternated
-  runs in a slow hour). A process woken by DDS waits in rcl_wait itself: a wait thread would add a thread
-  switch to each of its wakes (the virtual rig's control container answered fewer samples with it);
+  runs in a slow hour). So does an executor once another thread has published to one of its local
+  subscriptions (the bridge's loop thread, in the rig container): that publish pokes the condition
+  (:meth:`~flexlink.ros.wait_thread.WaitThread.poke`) instead of triggering the guard condition, whose wake
+  is an rcl_wait's return (the rig container's executor thread: 187 -> 144 ms of CPU per second, medians of
+  3 alternated runs in a slow hour). A process woken by DDS waits in rcl_wait itself: a wait thread would
+  add a thread switch to each of its wakes (the virtual rig's control container, then a process of its
+  own, answered fewer samples with it);
 - polls the QoS event handlers (incompatible QoS or type, matched, deadline...: two or more per publisher
   and subscription, 30 in the control container) in a second wait set every ``EVENT_POLL`` s instead of
   waiting on them: they are reports, and re-adding them on every wake cost more than the control callbacks
@@ -171,12 +176,13 @@ class LeanExecutor(Executor):
         super().__init__(context=context)
         self.max_wait = max_wait
         # the nodes' local deliveries (flexlink.ros.intra); None: every message over DDS, as rclpy does
-        self.intra = IntraProcess(self._wake_from_thread, audit=audit) if intra_process else None
+        self.intra = IntraProcess(self._wake_local, audit=audit) if intra_process else None
         self._dirty = True
         self._ws: _WaitSet | None = None
         self._waiter = WaitThread()  # waits while periodic ticks sleep to their deadlines (see _spin_once)
         self._next_poll = 0.0
         self._next_event_poll = 0.0
+        self._own_waits = 0  # rcl_waits on this executor's thread
         # held while a thread spins: shutdown() from another thread destroys the guard conditions and
         # releases the handles only after the spin has left _spin_once (releasing them under it let rcl wait
         # on destroyed entities; destroying the guards under a rebuild left it adding None). Reentrant: a
@@ -193,8 +199,9 @@ class LeanExecutor(Executor):
 
     @property
     def rcl_waits(self) -> int:
-        """rcl_waits the wait thread did so far: one per DDS wake while periodic ticks run, none per tick."""
-        return self._waiter.waits
+        """rcl_waits done so far, on the wait thread and on this executor's: one per DDS wake, none per
+        periodic tick or local delivery (from this thread or, once another has published, from that one)."""
+        return self._waiter.waits + self._own_waits
 
     @property
     def skipped(self) -> int:
@@ -237,6 +244,12 @@ class LeanExecutor(Executor):
         with self._shutdown_lock:
             if self._guard is not None:
                 self._guard.trigger()
+
+    def _wake_local(self) -> None:
+        """Another thread queued a local delivery: asleep on the wait thread's condition, a notify wakes the
+        executor (the wait thread's rcl_wait goes on); else the guard condition ends its rcl_wait."""
+        if not self._waiter.poke():
+            self._wake_from_thread()
 
     def add_node(self, node: Node) -> bool:
         self._dirty = True
@@ -389,9 +402,10 @@ class LeanExecutor(Executor):
             if wait > 0.0:
                 for idle in self.on_idle:
                     idle()
-            if self._periodic:
+            if self._periodic or (intra is not None and intra.foreign):
                 # sleep to the deadline on the wait thread's condition (it ends there as clock_nanosleep
-                # does; rcl_wait's timeout overslept by more than a period at times on the 2-core VM)
+                # does; rcl_wait's timeout overslept by more than a period at times on the 2-core VM), or
+                # until a local delivery from another thread pokes it
                 if waiter.state == "idle" and not self._arm(ws):
                     return
                 if not waiter.collect(wait):
@@ -443,6 +457,7 @@ class LeanExecutor(Executor):
         if not self._fill(ws):
             return False
         ws.handle.wait(int(wait * 1e9))
+        self._own_waits += 1
         return True
 
     def _poll_events_due(self, ws: _WaitSet) -> None:

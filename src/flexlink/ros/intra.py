@@ -108,6 +108,7 @@ class IntraProcess:
         self._wake = wake  # wakes the executor's wait (a publish from another thread)
         self.audit = audit
         self.owner: int | None = None  # thread ident of the spinning thread
+        self.foreign = False  # another thread has published to a local subscription (the bridge's loop)
         self.ready: deque = deque()  # LocalSubscription, one entry per message queued, in publish order
         self._pubs: dict[Publisher, _LocalPublisher] = {}
         self._subs: dict[Subscription, LocalSubscription] = {}
@@ -181,6 +182,7 @@ class IntraProcess:
                     ls.queue.append(msg)
                     ready.append(ls)
                 if threading.get_ident() != self.owner:
+                    self.foreign = True
                     self._wake()
 
         pub.publish = publish  # type: ignore[method-assign]

@@ -33,6 +33,7 @@ class WaitThread:
         self._thread: threading.Thread | None = None
         self.error: BaseException | None = None  # what the last wait raised, re-raised by the executor
         self.waits = 0  # rcl_waits done (tests check that a periodic tick needs none)
+        self._poked = False  # a local delivery was queued while armed: the executor's collect returns
 
     def arm(self, handle: Any) -> None:
         with self._cv:
@@ -42,11 +43,24 @@ class WaitThread:
                 self._thread.start()
             self._cv.notify_all()
 
-    def collect(self, timeout: float) -> bool:
-        """Wait up to ``timeout`` s for the armed wait to return; True if it did (the set is idle again)."""
+    def poke(self) -> bool:
+        """End the executor's :meth:`collect` now, the wait going on (a message for a local subscription
+        was queued by another thread: a notify, where a guard condition would cost an rcl_wait's return);
+        False if no wait is armed (the caller triggers the executor's guard condition instead)."""
         with self._cv:
-            if self.state == "armed" and timeout > 0.0:
+            if self.state != "armed":
+                return False
+            self._poked = True
+            self._cv.notify_all()
+            return True
+
+    def collect(self, timeout: float) -> bool:
+        """Wait up to ``timeout`` s for the armed wait to return, or for a :meth:`poke`; True if the wait
+        returned (the set is idle again)."""
+        with self._cv:
+            if self.state == "armed" and timeout > 0.0 and not self._poked:
                 self._cv.wait(timeout)
+            self._poked = False
             if self.state == "done":
                 self.state = "idle"
                 return True
