@@ -287,6 +287,33 @@ def test_a_publish_from_another_thread_wakes_the_spinning_executor_without_an_rc
     assert [m.data for m in got] == [float(k) for k in range(21)] and [m.data for m in heard] == [99.0]
 
 
+def test_an_endless_chain_of_local_deliveries_leaves_dds_to_the_wait_thread(world):
+    # a lockstep container's chain never ends by itself: it polled DDS with an rcl_wait(0) on its own thread
+    # every DDS_POLL (1 ms), about 100 us each, 9 % of the container's time; the wait thread waits instead
+    a = world.node("a")
+    pub = a.create_publisher(Float64, "x", CONTROL_QOS)
+    relayed: list = []
+
+    def relay(msg: Float64) -> None:
+        relayed.append(msg.data)
+        pub.publish(float64(msg.data + 1.0))
+
+    a.create_subscription(Float64, "x", relay, 10)
+    heard: list = []
+    a.create_subscription(Float64, "y", heard.append, 10)
+    far = world.far.create_publisher(Float64, "y", CONTROL_QOS)
+    world.local.add_node(a)
+    world.spin_until(lambda: far.get_subscription_count() == 1, "the far publisher matched")
+    pub.publish(float64(0.0))
+    world.spin_until(lambda: len(relayed) >= 1, "the chain's start")
+    start, waits = time.monotonic(), world.local.rcl_waits
+    world.spin_until(lambda: time.monotonic() - start > 0.2, "0.2 s of the chain")
+    assert world.local.rcl_waits - waits <= 10  # 200 polls before; a DDS event (discovery) may wake it
+    far.publish(float64(99.0))  # and DDS is still heard while the chain runs
+    world.spin_until(lambda: len(heard) == 1, "the far message during the chain")
+    assert relayed == [float(k) for k in range(len(relayed))] and heard[0].data == 99.0
+
+
 def test_audit_names_a_callback_that_modifies_a_shared_message(world):
     a = world.node("a")
     pub = a.create_publisher(Float64, "x", CONTROL_QOS)

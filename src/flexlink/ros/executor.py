@@ -379,15 +379,15 @@ class LeanExecutor(Executor):
         waiter = self._waiter
         intra = self.intra
         if intra is not None and intra.ready:
-            # a chain of local deliveries, until DDS has something: the wait thread's answer if it waits,
-            # else a wait(0) at most every DDS_POLL s (a lockstep container's chain never ends by itself)
-            dds = waiter.collect(0.0) if waiter.state != "idle" else time.monotonic() >= self._next_poll
-            if not dds:
+            # a chain of local deliveries (a lockstep container's never ends by itself), until DDS has
+            # something: the wait thread waits on the set meanwhile, armed at most every DDS_POLL s (a
+            # wait(0) on this thread instead cost about 100 us each time, 9 % of a lockstep container's)
+            if waiter.state == "idle" and time.monotonic() >= self._next_poll and not self._arm(ws):
+                return
+            if not waiter.collect(0.0):
                 with self._work_tracker:
                     intra.dispatch(self._guarded, LOCAL_BATCH)
                 self._run_tasks()
-                return
-            if waiter.state == "idle" and not self._wait_here(ws, 0.0):
                 return
         else:
             if self._requests and self._slack():
