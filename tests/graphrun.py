@@ -9,6 +9,7 @@ import os
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 
@@ -83,13 +84,15 @@ class Run:
             out.update(_boards(pid))
         return out
 
-    def wait(self, mark_after: str, timeout: float = 900) -> int:
+    def wait(self, mark_after: str, timeout: float = 900, on_mark: Callable[[], None] | None = None) -> int:
         """Read the output to the end; each process's CPU is sampled from the line containing ``mark_after``
         (or from now, if a caller read that line already) to the first "run summary" line, as the
-        difference of /proc counters."""
+        difference of /proc counters; ``on_mark`` is called there."""
         assert self.popen.stdout is not None
 
         def mark() -> None:
+            if on_mark is not None:
+                on_mark()
             now = time.monotonic()
             self._cpu = {name: (now, ticks) for name, pid in self.children().items()
                          if (ticks := _ticks(pid)) is not None}

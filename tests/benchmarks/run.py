@@ -416,15 +416,19 @@ OPERATOR = (("topic", "echo", "/hardware_bridge/status", "--once"), ("topic", "h
 
 
 @contextmanager
-def operator_alongside() -> Iterator[list[int]]:
-    """The OPERATOR commands, in turn, until the block ends; yields the list of their exit codes."""
+def operator_alongside() -> Iterator[tuple[list[int], Callable[[], None]]]:
+    """The OPERATOR commands, in turn, from the call of the yielded ``begin`` (the graph is up: typed
+    earlier, they failed finding no node) until the block ends; yields (their exit codes, begin)."""
     import threading
 
     codes: list[int] = []
-    done = threading.Event()
+    begun, done = threading.Event(), threading.Event()
     flexlink = str(Path(sys.executable).with_name("flexlink"))
 
     def type_them() -> None:
+        while not begun.wait(0.1):
+            if done.is_set():
+                return
         while not done.is_set():
             for argv in OPERATOR:
                 if done.is_set():
@@ -438,7 +442,7 @@ def operator_alongside() -> Iterator[list[int]]:
     thread = threading.Thread(target=type_them, daemon=True)
     thread.start()
     try:
-        yield codes
+        yield codes, begun.set
     finally:
         done.set()
         thread.join(timeout=150)
@@ -503,9 +507,9 @@ def _rig_run(graph: str, bag: Path, seconds: float) -> dict:
 
     import numpy as np
 
-    with operator_alongside() as codes:
+    with operator_alongside() as (codes, begin):
         run = Run(graph, "--duration", str(seconds), "--record", str(bag))
-        code = run.wait("armed")
+        code = run.wait("armed", on_mark=begin)
     bridge = run.summary("hardware_bridge")
     st = bridge_statuses(bag)
     first = next(i for i, m in enumerate(st) if m.armed)
