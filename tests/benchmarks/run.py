@@ -242,6 +242,7 @@ def _recorded(seconds: float, view: bool) -> dict:
             run.wait("loop closed: time starts")
             summary, cpu = run.summary("plant"), run.cpu_ms_per_s
         counts, published = _bag_counts(bag)
+    cpu = {("view" if k.isdigit() else k): v for k, v in cpu.items()}  # the view's process: by its pid
     graph_cpu = sum(cpu.values())
     launch_cpu = sum(v for k, v in cpu.items() if k != "client")  # the launch's processes only
     # lost: None if the bag lacks the plant's run summary (its count of the samples published)
@@ -429,14 +430,17 @@ def operator_alongside() -> Iterator[tuple[list[int], Callable[[], None]]]:
         while not begun.wait(0.1):
             if done.is_set():
                 return
+        t0 = time.monotonic()
         while not done.is_set():
             for argv in OPERATOR:
                 if done.is_set():
                     break
+                at = time.monotonic() - t0
                 typed = subprocess.run([flexlink, *argv], capture_output=True, text=True, timeout=120)
                 codes.append(typed.returncode)
-                if typed.returncode != 0:
-                    print(f"operator: flexlink {' '.join(argv)} exited {typed.returncode}: "
+                if typed.returncode != 0:  # when: a command typed as the run ends finds no graph
+                    print(f"operator: flexlink {' '.join(argv)} typed {at:.1f} s after the arm, ended "
+                          f"{time.monotonic() - t0:.1f} s after: exited {typed.returncode}: "
                           f"{typed.stderr.strip()[-300:]}", file=sys.stderr, flush=True)
 
     thread = threading.Thread(target=type_them, daemon=True)
