@@ -70,8 +70,8 @@ class Run:
         self.cpu_ms_per_s: dict[str, float] = {}
 
     def children(self) -> dict[str, int]:
-        """Process name (as the launcher prefixes its output) -> pid, for the launcher's children, and the
-        launcher itself (which runs the recorder with --record)."""
+        """Process name (as the launcher prefixes its output; "view" for the live view) -> pid, for the
+        launcher's children, and the launcher itself (which runs the recorder with --record)."""
         out = {"launcher": self.popen.pid}
         for pid in _children(self.popen.pid):
             argv = _cmdline(pid)
@@ -80,7 +80,8 @@ class Run:
             names = [a.decode().split("__node:=")[1] for a in argv if a.startswith(b"__node:=")]
             comps = [a.decode().rsplit(":", 1)[1] for a in argv if b"/" in a and b":" in a
                      and not a.startswith(b"/")]
-            out["+".join(comps) if comps else (names[0] if names else str(pid))] = pid
+            view = argv[2:4] == [b"flexlink", b"view"]  # `python -m flexlink view ...`, started by --view
+            out["+".join(comps) if comps else (names[0] if names else "view" if view else str(pid))] = pid
             out.update(_boards(pid))
         return out
 

@@ -242,7 +242,6 @@ def _recorded(seconds: float, view: bool) -> dict:
             run.wait("loop closed: time starts")
             summary, cpu = run.summary("plant"), run.cpu_ms_per_s
         counts, published = _bag_counts(bag)
-    cpu = {("view" if k.isdigit() else k): v for k, v in cpu.items()}  # the view's process: by its pid
     graph_cpu = sum(cpu.values())
     launch_cpu = sum(v for k, v in cpu.items() if k != "client")  # the launch's processes only
     # lost: None if the bag lacks the plant's run summary (its count of the samples published)
@@ -347,7 +346,7 @@ def bench_view(seconds: float = 30.0, pairs: int = 2) -> None:
         rates["without"].append(1.0 - q["deadline_misses"] / q["steps"])
         for label in ("watched", "idle client"):
             summary, received, used, lost = _watched_run(seconds, idle_client=label == "idle client")
-            cpu.append({("view" if k.isdigit() else k): round(v) for k, v in used.items()})  # view: by pid
+            cpu.append({k: round(v) for k, v in used.items()})
             rates[label].append(1.0 - summary["deadline_misses"] / summary["steps"])
             reached.append(received.get("/joint_states", 0) / max(summary["samples"], 1))
             tap_lost.append(lost)
@@ -427,9 +426,7 @@ def operator_alongside() -> Iterator[tuple[list[int], Callable[[], None]]]:
     flexlink = str(Path(sys.executable).with_name("flexlink"))
 
     def type_them() -> None:
-        while not begun.wait(0.1):
-            if done.is_set():
-                return
+        begun.wait()  # set at the end too: a run that never armed types nothing
         t0 = time.monotonic()
         while not done.is_set():
             for argv in OPERATOR:
@@ -449,6 +446,7 @@ def operator_alongside() -> Iterator[tuple[list[int], Callable[[], None]]]:
         yield codes, begun.set
     finally:
         done.set()
+        begun.set()
         thread.join(timeout=150)
 
 

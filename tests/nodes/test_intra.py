@@ -16,6 +16,7 @@ from collections.abc import Callable, Iterator
 import numpy as np
 import pytest
 import rclpy
+from conftest import wait_for
 from domain_coordinator import domain_id
 from rclpy.context import Context
 from rclpy.duration import Duration
@@ -257,30 +258,20 @@ def test_a_publish_from_another_thread_wakes_the_spinning_executor_without_an_rc
     executor.add_node(a)
     spinning = threading.Thread(target=executor.spin, daemon=True)
     spinning.start()
-
-    def delivered(n: int, to: list, what: str) -> None:
-        deadline = time.monotonic() + TIMEOUT_S
-        while len(to) < n:
-            assert time.monotonic() < deadline, f"{what} not delivered"
-            time.sleep(0.001)
-
     try:
         pub.publish(float64(0))
-        delivered(1, got, "message 0")
+        wait_for(lambda: len(got) == 1, what="message 0")
         waits = executor.rcl_waits
         for k in range(1, 21):
             pub.publish(float64(k))
-            delivered(k + 1, got, f"message {k}")
+            wait_for(lambda k=k: len(got) == k + 1, what=f"message {k}")
         # asleep on the wait thread's condition, a publish from this thread pokes it: no rcl_wait returns
         # for it (each costs about 100 us of CPU, once per sample on the bridge's loop thread)
         assert executor.rcl_waits - waits <= 1
         # and the wait thread still hands a DDS message over
-        wait_for_match = time.monotonic() + TIMEOUT_S
-        while far.get_subscription_count() < 1:
-            assert time.monotonic() < wait_for_match, "far publisher not matched"
-            time.sleep(0.001)
+        wait_for(lambda: far.get_subscription_count() == 1, what="the far publisher matched")
         far.publish(float64(99))
-        delivered(1, heard, "the DDS message")
+        wait_for(lambda: len(heard) == 1, what="the DDS message")
     finally:
         executor.shutdown()
         spinning.join(TIMEOUT_S)
