@@ -1,9 +1,16 @@
 """rosbag2 bags of flexlink runs: the graph's topics, a typestore that knows flexlink_msgs, and the writer.
 
 Bags are rosbag2 version 9 with MCAP storage (profile ``ros2``, ``ros2msg`` schemas, ``cdr`` messages),
-written by the rosbags library from serialized CDR bytes; no bag format code lives here. The recorder
-(:mod:`flexlink.ros.tools.recorder`) and synthetic-bag writers (benchmarks, tests) share :class:`BagWriter`,
-and the analysis reads with :func:`open_reader`. ROS-free: rclpy is not imported.
+written by the rosbags library from serialized CDR bytes. The recorder (:mod:`flexlink.ros.tools.recorder`)
+and synthetic-bag writers (benchmarks, tests) share :class:`BagWriter`, and the analysis reads with
+:func:`open_reader`. ROS-free: rclpy is not imported.
+
+:meth:`BagWriter.write_blocks` writes a batch of messages (the recorder's tap poll: about 140 of them
+every 20 ms) as one buffer into rosbags' open MCAP chunk instead of a call chain per message (5 us a
+message on the 2-core VM, the recorder's largest cost). It uses rosbags 0.11.9's McapWriter internals
+(its pending chunk, the chunk's message index, the statistics its close writes; pinned in
+requirements/runtime.txt) and the Message record of the MCAP specification (https://mcap.dev/spec);
+tests/unit/test_bag.py pins that it writes the very bytes that per-message :meth:`BagWriter.write` calls do.
 """
 
 from __future__ import annotations
@@ -17,8 +24,10 @@ from functools import cache
 from pathlib import Path
 from types import TracebackType
 
+import numpy as np
 from rosbags.rosbag2 import Reader, ReaderError, StoragePlugin, Writer, WriterError
 from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
+from rosbags.rosbag2.storage_mcap import McapWriter
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
 
@@ -141,6 +150,58 @@ class BagWriter:
         self._writer.write(self.connections[topic], timestamp_ns, data)
         self.counts[topic] += 1
 
+    def write_blocks(self, blocks: Sequence[tuple[str, np.ndarray, np.ndarray]]) -> None:
+        """Append blocks of serialized messages, each (topic, log times [ns] (n,), CDR rows (n, L) uint8),
+        in log-time order (a stable merge: equal times keep the blocks' order). The bag is the one that
+        :meth:`write` of every message in that order gives, byte for byte."""
+        blocks = [b for b in blocks if b[1].size]
+        if not blocks:
+            return
+        writer, storage = self._writer, self._writer.storage
+        assert isinstance(storage, McapWriter) and writer.compression_mode != CompressionMode.MESSAGE
+        ids = [self.connections[topic].id for topic, _, _ in blocks]  # type: ignore[attr-defined]
+        # every message as its whole MCAP record, a block's records as rows of one array
+        records = [_message_records(cid, log, rows) for cid, (_, log, rows) in zip(ids, blocks, strict=True)]
+        log = np.concatenate([b[1] for b in blocks]).astype(np.int64)
+        count = [r.shape[0] for r in records]
+        channel = np.repeat(np.array(ids, np.int64), count)
+        length = np.repeat(np.array([r.shape[1] for r in records], np.int64), count)
+        source = np.cumsum(length) - length  # where each record starts in the blocks' bytes
+        flat = np.concatenate([r.ravel() for r in records])
+        order = np.argsort(log, kind="stable")
+        log, channel, length, source = log[order], channel[order], length[order], source[order]
+        end = np.cumsum(length)  # each record's end in the merged bytes
+        done = 0
+        while done < order.size:
+            chunk = storage.chunk
+            # the chunk's positions of the records from `done` on, ends and starts
+            ends = chunk.bio.tell() + end[done:] - (end[done - 1] if done else 0)
+            over = np.flatnonzero(ends > _CHUNK_BYTES)  # rosbags closes its chunk after the first of them
+            part = slice(done, done + int(over[0]) + 1 if over.size else order.size)
+            ends = ends[: part.stop - done]
+            starts = ends - length[part]
+            gather = np.repeat(source[part] - starts, length[part]) + np.arange(starts[0], ends[-1])
+            chunk.bio.write(flat[gather].tobytes())
+            times, ids_ = log[part], channel[part]
+            cids, first_seen = np.unique(ids_, return_index=True)
+            for cid in cids[np.argsort(first_seen)].tolist():  # the index's order: a channel's first message
+                mine = ids_ == cid
+                chunk.msgs[cid].extend(zip(times[mine].tolist(), starts[mine].tolist(), strict=True))
+                storage.channel_stats[cid] += int(np.count_nonzero(mine))
+                writer.counts[cid] += int(np.count_nonzero(mine))
+            first, last = int(times.min()), int(times.max())
+            chunk.message_start_time = min(first, chunk.message_start_time)
+            chunk.message_end_time = max(last, chunk.message_end_time)
+            storage.message_start_time = min(first, storage.message_start_time)
+            storage.message_end_time = max(last, storage.message_end_time)
+            writer.min_timestamp = min(first, writer.min_timestamp)
+            writer.max_timestamp = max(last, writer.max_timestamp)
+            if chunk.bio.tell() > _CHUNK_BYTES:
+                storage.close_chunk()
+            done = part.stop
+        for topic, log_ns, _ in blocks:
+            self.counts[topic] += log_ns.size
+
     def close(self) -> None:
         self._writer.close()
 
@@ -151,6 +212,25 @@ class BagWriter:
         self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
     ) -> None:
         self.close()
+
+
+_CHUNK_BYTES = 2**20  # rosbags' McapWriter closes a chunk past this many bytes
+# an MCAP Message record's head: opcode, record length, channel id, sequence, log time, publish time
+_MESSAGE_HEAD = np.dtype([("op", "u1"), ("length", "<u8"), ("channel", "<u2"), ("sequence", "<u4"),
+                          ("log", "<u8"), ("publish", "<u8")])
+
+
+def _message_records(channel: int, log_ns: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """The MCAP Message records (n, head + L) uint8 of CDR ``rows`` (n, L) on ``channel``, as rosbags
+    writes them: sequence 0, publish time = log time."""
+    n, width = rows.shape
+    head = np.zeros(n, _MESSAGE_HEAD)
+    head["op"], head["length"], head["channel"] = 0x05, width + _MESSAGE_HEAD.itemsize - 9, channel
+    head["log"] = head["publish"] = log_ns
+    out = np.empty((n, _MESSAGE_HEAD.itemsize + width), np.uint8)
+    out[:, : _MESSAGE_HEAD.itemsize] = head.view(np.uint8).reshape(n, -1)
+    out[:, _MESSAGE_HEAD.itemsize :] = rows
+    return out
 
 
 def open_reader(path: Path | str) -> Reader:

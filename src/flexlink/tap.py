@@ -26,9 +26,11 @@ import mmap
 import os
 import struct
 import tempfile
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+
+import numpy as np
 
 from flexlink.errors import FlexlinkError
 
@@ -65,6 +67,34 @@ class Record:
     wall_ns: int  # when the writer published it (time.time_ns)
     values: tuple[float, ...]
     generation: int = 1  # the template it goes with
+
+
+@dataclass(frozen=True)
+class Records:
+    """Records read from a stream, as columns: a reader takes a poll's records in a few numpy operations
+    instead of an object per record (3.4 us a record that way, 7000 records a second for a recorder)."""
+
+    stamp_ns: np.ndarray  # (n,) int64
+    wall_ns: np.ndarray  # (n,) int64
+    generation: np.ndarray  # (n,) int64
+    values: np.ndarray  # (n, width) float64
+
+    @classmethod
+    def empty(cls, width: int = 0) -> Records:
+        none = np.empty(0, np.int64)
+        return cls(none, none, none, np.empty((0, width)))
+
+    def __len__(self) -> int:
+        return self.stamp_ns.size
+
+    def __iter__(self) -> Iterator[Record]:
+        columns = (self.stamp_ns, self.wall_ns, self.generation, self.values)
+        for stamp, wall, generation, values in zip(*(c.tolist() for c in columns), strict=True):
+            yield Record(stamp, wall, tuple(values), generation)
+
+    def take(self, index: np.ndarray) -> Records:
+        """The records at ``index`` (indices or a boolean mask), in its order."""
+        return Records(self.stamp_ns[index], self.wall_ns[index], self.generation[index], self.values[index])
 
 
 def _first_block(streams: int) -> int:
@@ -126,6 +156,7 @@ class Stream:
         self._ring = self._templates + TEMPLATE_SLOTS * _TEMPLATE_SLOT
         self._head = self._read_head()  # the writer's next index; a reader's next index
         self._record: struct.Struct | None = None
+        self._slots: np.dtype | None = None  # a reader's view of a ring slot (fields of _record)
         self._generation = 0  # the writer's newest template
         self.lost = 0  # records a reader found overwritten (or their template gone) before it read them
 
@@ -188,8 +219,11 @@ class Stream:
         status, newest = self._status()
         if status <= 0:
             return None
-        if self._record is None:
-            self._record = struct.Struct(f"<qqqq{status}dq")
+        if self._slots is None:
+            self._record = self._record or struct.Struct(f"<qqqq{status}dq")
+            self._slots = np.dtype({"names": ["first", "stamp", "wall", "generation", "values", "last"],
+                                    "formats": ["<i8", "<i8", "<i8", "<i8", ("<f8", (status,)), "<i8"],
+                                    "offsets": [0, 8, 16, 24, 32, 32 + 8 * status], "itemsize": _SLOT})
         generation = newest if generation is None else generation
         at = self._templates + (generation % TEMPLATE_SLOTS) * _TEMPLATE_SLOT
         held, length = _TEMPLATE.unpack_from(self._buf, at)
@@ -213,25 +247,33 @@ class Stream:
             self._buf, self._ring + ((head - 1) % CAPACITY) * _SLOT)
         return Record(stamp, wall, tuple(values), generation) if first == last == head - 1 else None
 
-    def read(self) -> list[Record]:
+    def read(self) -> Records:
         """The records written since the last read (at most the last ``capacity``; older ones count as
-        :attr:`lost`); empty until the stream has a template."""
+        :attr:`lost`); none until the stream has a template."""
         head = self._read_head()
-        if head == self._head or (self._record is None and self.template() is None):
-            return []
-        assert self._record is not None
+        if head == self._head or (self._slots is None and self.template() is None):
+            return Records.empty()
+        assert self._slots is not None
         start = max(self._head, head - CAPACITY)
         self.lost += start - self._head
-        out = []
-        for i in range(start, head):
-            at = self._ring + (i % CAPACITY) * _SLOT
-            first, stamp, wall, generation, *values, last = self._record.unpack_from(self._buf, at)
-            if first == last == i:
-                out.append(Record(stamp, wall, tuple(values), generation))
-            else:  # overwritten while we read it: the writer lapped us
-                self.lost += 1
+        index = np.arange(start, head)
+        # copied out of the ring first, then checked: a slot the writer was overwriting as we copied it
+        # (it lapped us) has a leading index other than its trailing one, or another record's
+        ring = np.frombuffer(self._buf, self._slots, CAPACITY, self._ring)
+        a, b = start % CAPACITY, head % CAPACITY
+        slots = ring[a : b or CAPACITY].copy() if a < (b or CAPACITY) else ring[index % CAPACITY]
+        del ring  # no view of the mapping outlives the read: the file is closed with the reader
+        whole = (slots["first"] == index) & (slots["last"] == index)
         self._head = head
-        return out
+        if not whole.all():
+            self.lost += int(index.size - np.count_nonzero(whole))
+            slots = slots[whole]
+        return Records(slots["stamp"], slots["wall"], slots["generation"], slots["values"])
+
+    def skip(self) -> None:
+        """Move this reader past every record written so far without reading them (none count as lost):
+        for a reader that has no use for them now."""
+        self._head = self._read_head()
 
 
 class Tap:

@@ -49,16 +49,16 @@ def test_tapped_publishers_deliver_and_the_tap_gives_back_what_they_published(ro
             refs.publish(Reference(header=header(1_000_000 * (k + 1)), position=0.01 * k, velocity=math.pi,
                                    acceleration=-1e-300))
             if k == BATCH - 2:
-                assert reader.poll("/joint_states") == []  # a batch not yet full
+                assert len(reader.poll("/joint_states")) == 0  # a batch not yet full
         states.publish(serialize_message(sent[0]))  # a serialized message is published, not tapped
         ros.wait_for(lambda: len(received) == n + 1, what="every state delivered over DDS")
         assert received.snapshot()[:n] == sent
         records = reader.poll("/joint_states")
-        assert [reader.message("/joint_states", r) for r in records] == sent
         assert [deserialize_message(d, JointState) for d in reader.cdrs("/joint_states", records)] == sent
-        walls = [r.wall_ns for r in records]  # when each was published, not when its batch was written
+        walls = records.wall_ns.tolist()  # when each was published, not when its batch was written
         assert walls == sorted(walls) and len(set(walls)) > 1
-        back = [reader.message("/reference", r) for r in reader.poll("/reference")]
+        refs = reader.cdrs("/reference", reader.poll("/reference"))
+        back = [deserialize_message(d, Reference) for d in refs]
         assert [(m.header.stamp.nanosec, m.position, m.velocity, m.acceleration) for m in back] == [
             (1_000_000 * (k + 1), 0.01 * k, math.pi, -1e-300) for k in range(n)]
         assert reader.lost("/joint_states") == 0

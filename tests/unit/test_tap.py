@@ -26,7 +26,7 @@ def path(tmp_path):
 def test_records_come_back_in_order_with_their_stamps_and_values(path):
     with Tap(path) as writer, Tap(path) as reader:  # two mappings of one file, as two processes have
         js = writer.streams["/joint_states"]
-        assert reader.streams["/joint_states"].read() == []  # no template yet: nothing
+        assert len(reader.streams["/joint_states"].read()) == 0  # no template yet: nothing
         assert js.begin(b"template", 3)
         for k in range(10):
             js.write(1_000_000 * k, WALL + 1_000_000 * k, (k, -k, 0.5 * k))
@@ -34,8 +34,8 @@ def test_records_come_back_in_order_with_their_stamps_and_values(path):
         assert [(r.stamp_ns, r.values) for r in got] == [(1_000_000 * k, (k, -k, 0.5 * k)) for k in range(10)]
         assert [r.wall_ns for r in got] == [WALL + 1_000_000 * k for k in range(10)]
         assert reader.streams["/joint_states"].template() == b"template"
-        assert reader.streams["/joint_states"].read() == []  # read once
-        assert reader.streams["/reference"].read() == []  # the other stream untouched
+        assert len(reader.streams["/joint_states"].read()) == 0  # read once
+        assert len(reader.streams["/reference"].read()) == 0  # the other stream untouched
         js.write(10_000_000, WALL + 10_000_000, (1.0, 2.0, 3.0))
         (last,) = reader.streams["/joint_states"].read()
         assert last == Record(10_000_000, WALL + 10_000_000, (1.0, 2.0, 3.0))
@@ -47,7 +47,7 @@ def test_a_reader_starts_at_the_newest_record(path):
         ref.begin(b"t", 1)
         ref.write(1, WALL + 1, (1.0,))
         with Tap(path) as late:
-            assert late.streams["/reference"].read() == []
+            assert len(late.streams["/reference"].read()) == 0
             ref.write(2, WALL + 2, (2.0,))
             assert [r.stamp_ns for r in late.streams["/reference"].read()] == [2]
 
@@ -60,8 +60,8 @@ def test_a_lapped_reader_counts_the_lost_records_and_gets_the_rest_whole(path):
         for k in range(total):
             js.write(k, WALL + k, (float(k), float(-k)))
         got = rd.read()
-        assert rd.lost == 100 and [r.stamp_ns for r in got] == list(range(100, total))
-        assert all(r.values == (r.stamp_ns, -r.stamp_ns) for r in got)
+        assert rd.lost == 100 and got.stamp_ns.tolist() == list(range(100, total))
+        assert got.values.tolist() == [[k, -k] for k in range(100, total)]
 
 
 def test_a_record_being_overwritten_is_counted_lost_not_returned(path):
@@ -75,7 +75,8 @@ def test_a_record_being_overwritten_is_counted_lost_not_returned(path):
         slot = js._ring + 2 * SLOT
         struct.pack_into("<q", js._buf, slot, 2 + CAPACITY)
         got = rd.read()
-        assert [r.stamp_ns for r in got] == [0, 1, 3, 4] and rd.lost == 1
+        assert got.stamp_ns.tolist() == [0, 1, 3, 4] and rd.lost == 1
+        assert got.values.tolist() == [[0.0], [1.0], [3.0], [4.0]]
 
 
 def test_a_message_too_wide_for_a_record_marks_the_stream_not_tappable(path):
@@ -126,9 +127,31 @@ def test_a_new_template_goes_with_the_records_after_it_and_old_ones_are_kept_a_w
         js.write(0, WALL, (0.0,))
         assert js.retemplate(b"second")
         js.write(1, WALL + 1, (1.0,))
-        assert [(r.stamp_ns, r.generation) for r in rd.read()] == [(0, 1), (1, 2)]
+        got = rd.read()
+        assert got.stamp_ns.tolist() == [0, 1] and got.generation.tolist() == [1, 2]
         assert rd.template(1) == b"first" and rd.template(2) == rd.template() == b"second"
         for k in range(TEMPLATE_SLOTS):
             js.retemplate(f"t{k}".encode())
         assert rd.template(1) is None  # its slot reused by a newer generation: those records are lost
         assert not js.retemplate(b"x" * 5000)  # longer than a template slot
+
+
+def test_a_reader_that_skips_passes_the_records_unread_and_counts_none_lost(path):
+    with Tap(path) as writer, Tap(path) as reader:
+        js, rd = writer.streams["/joint_states"], reader.streams["/joint_states"]
+        js.begin(b"t", 1)
+        for k in range(3):
+            js.write(k, WALL + k, (float(k),))
+        rd.skip()
+        js.write(3, WALL + 3, (3.0,))
+        assert rd.read().stamp_ns.tolist() == [3] and rd.lost == 0
+
+
+def test_the_newest_record_is_read_without_moving_the_reader(path):
+    with Tap(path) as writer, Tap(path) as reader:
+        js, rd = writer.streams["/joint_states"], reader.streams["/joint_states"]
+        assert rd.newest() is None
+        js.begin(b"t", 2)
+        js.write(5, WALL + 5, (1.0, 2.0))
+        assert rd.newest() == Record(5, WALL + 5, (1.0, 2.0))
+        assert list(rd.read()) == [Record(5, WALL + 5, (1.0, 2.0))]

@@ -182,7 +182,8 @@ class Layout:
 
     def encode(self, columns: dict[str, Any], n: int) -> np.ndarray:
         """``n`` rows (n, length) uint8: the template with the given columns written in (others kept)."""
-        rows = np.tile(self.template, (n, 1))
+        rows = np.empty((n, self.length), np.uint8)
+        rows[:] = self.template
         rec = rows.view(self.dtype).reshape(n)
         for name, values in columns.items():
             rec[name] = values

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import operator
 import time
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from typing import Any
 
 import numpy as np
@@ -28,7 +28,7 @@ from rclpy.node import Node
 from rclpy.serialization import serialize_message
 
 from flexlink.ros.convert import to_ns
-from flexlink.tap import Record, Stream, Tap, TapError
+from flexlink.tap import Records, Stream, Tap, TapError
 
 # messages a tapped publisher gathers before writing them: one warm pass over 16 costs half what 16 passes
 # after each DDS write cost (5.5 against 12 us a publish on the 2-core VM); readers get them 16 ms late
@@ -186,6 +186,14 @@ def attach(nodes: Iterable[Node], path: str) -> TapWriters:
     return writers
 
 
+def _generations(records: Records) -> list[int]:
+    """The template generations of ``records``: a stream's only grow, so mostly one, seen at its ends."""
+    if not len(records):
+        return []
+    first, last = records.generation[[0, -1]].tolist()
+    return [first] if first == last else np.unique(records.generation).tolist()
+
+
 class TapReader:
     """A reader's side: the tapped messages since the last poll, as the publisher's CDR.
 
@@ -209,14 +217,19 @@ class TapReader:
         """The topics the tap carries, unless their writer found them untappable (then subscribed)."""
         return {t for t, s in self.tap.streams.items() if not s.refused()}
 
-    def poll(self, topic: str) -> list[Record]:
+    def poll(self, topic: str) -> Records:
         """``topic``'s new records (none before its first message), each with its template at hand."""
-        stream = self.tap.streams[topic]
-        records = stream.read()
-        kept = [r for r in records if self._layout(topic, r.generation) is not None]
-        if len(kept) < len(records):
-            self._lost[topic] = self._lost.get(topic, 0) + len(records) - len(kept)
-        return kept
+        records = self.tap.streams[topic].read()
+        gone = [g for g in _generations(records) if self._layout(topic, g) is None]
+        if gone:
+            kept = ~np.isin(records.generation, gone)
+            self._lost[topic] = self._lost.get(topic, 0) + len(records) - int(np.count_nonzero(kept))
+            records = records.take(kept)
+        return records
+
+    def skip(self, topic: str) -> None:
+        """Pass over ``topic``'s records since the last poll unread: a reader with no use for them now."""
+        self.tap.streams[topic].skip()
 
     def _layout(self, topic: str, generation: int) -> Any:
         key = (topic, generation)
@@ -235,15 +248,15 @@ class TapReader:
         stream = self.tap.streams.get(topic)
         return (stream.lost if stream is not None else 0) + self._lost.get(topic, 0)
 
-    def _groups(self, topic: str, records: Sequence[Record]) -> Iterable[tuple[Any, list[int], dict]]:
+    def _groups(self, topic: str, records: Records) -> Iterator[tuple[Any, np.ndarray, dict]]:
         """Per template of ``records``: its layout, the records' indices and their numeric fields as
         columns by dotted path (a sequence field: one column per element)."""
-        groups: dict[int, list[int]] = {}
-        for i, r in enumerate(records):
-            groups.setdefault(r.generation, []).append(i)
-        for generation, index in groups.items():
+        every = _generations(records)
+        for generation in every:
+            index = (np.arange(len(records)) if len(every) == 1
+                     else np.flatnonzero(records.generation == generation))
             layout = self._layouts[(topic, generation)]
-            values = np.array([records[i].values for i in index], dtype=np.float64)
+            values = records.values if len(every) == 1 else records.values[index]
             columns, at = {}, 0
             for leaf, _ in layout.fields:
                 n = leaf.count or 1
@@ -251,31 +264,28 @@ class TapReader:
                 at += n
             yield layout, index, columns
 
-    def cdrs(self, topic: str, records: Sequence[Record]) -> list[bytes]:
+    def rows(self, topic: str, records: Records) -> Iterator[tuple[np.ndarray, np.ndarray]]:
+        """What the publisher sent for ``records`` (from :meth:`poll`), serialized: per template, the
+        records' indices and their CDR as rows (n, length) uint8."""
+        for layout, index, columns in self._groups(topic, records):
+            yield index, layout.encode(columns, index.size)
+
+    def cdrs(self, topic: str, records: Records) -> list[bytes]:
         """What the publisher sent for each of ``records`` (from :meth:`poll`), serialized."""
         out: list[bytes] = [b""] * len(records)
-        for layout, index, columns in self._groups(topic, records):
-            for i, row in zip(index, layout.encode(columns, len(index)), strict=True):
+        for index, rows in self.rows(topic, records):
+            for i, row in zip(index.tolist(), rows, strict=True):
                 out[i] = row.tobytes()
         return out
 
-    def field(self, topic: str, records: Sequence[Record], path: str) -> list[Any]:
+    def field(self, topic: str, records: Records, path: str) -> list[Any]:
         """The numeric field ``path`` (dotted, e.g. 'position') of each of ``records``: a float, or an
         array for a sequence field."""
         out: list[Any] = [None] * len(records)
         for _, index, columns in self._groups(topic, records):
-            for i, value in zip(index, columns[path], strict=True):
+            for i, value in zip(index.tolist(), columns[path], strict=True):
                 out[i] = value
         return out
-
-    def message(self, topic: str, record: Record) -> Any:
-        """``topic``'s message of ``record``, as rclpy's class."""
-        from rclpy.serialization import deserialize_message
-
-        from flexlink.ros.tools.introspect import message_type
-
-        return deserialize_message(self.cdrs(topic, [record])[0],
-                                   message_type(self.tap.streams[topic].msgtype))
 
     def close(self) -> None:
         for topic, stream in self.tap.streams.items():

@@ -125,8 +125,8 @@ class TapMonitor:
         reader, (states, refs) = self._reader, self._topics
         s, r = reader.poll(states), reader.poll(refs)
         self.samples.add(
-            {rec.stamp_ns: tuple(q) for rec, q in zip(s, reader.field(states, s, "position"), strict=True)},
-            {rec.stamp_ns: float(p) for rec, p in zip(r, reader.field(refs, r, "position"), strict=True)})
+            dict(zip(s.stamp_ns.tolist(), map(tuple, reader.field(states, s, "position")), strict=True)),
+            dict(zip(r.stamp_ns.tolist(), map(float, reader.field(refs, r, "position")), strict=True)))
 
     @property
     def lost(self) -> int:

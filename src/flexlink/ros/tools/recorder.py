@@ -20,7 +20,8 @@ From a tap (``tap``: a launch's shared-memory sample tap, flexlink.tap): the per
 carries are read from it every :data:`TAP_POLL` s instead of being subscribed, so the loop's process
 writes each sample to shared memory (a few microseconds) instead of delivering it to a reader in another
 process over DDS. The bag is the same: every sample, the publisher's CDR rebuilt from the template and the
-values (flexlink.ros.tap.TapReader), log times the publish times. A stream its writer found untappable is
+values (flexlink.ros.tap.TapReader), log times the publish times; a poll's records are rebuilt and written
+as one batch (flexlink.bag.BagWriter.write_blocks), with no Python object per message. A stream its writer found untappable is
 subscribed instead. Samples the recorder fell too far behind to read (more than the tap's 8 s ring) are
 counted and reported as missing. With ``gate``, such a recorder still subscribes to joint_states over DDS
 until time has started (the plant counts it among its ``min_subscribers``, so time starts only once the
@@ -38,6 +39,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+import numpy as np
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.subscription import Subscription
 from rosbags.rosbag2.metadata import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
@@ -100,7 +102,9 @@ def rosbag_qos(profile: QoSProfile) -> Qos:
     )
 
 
-TAP_POLL = 0.02  # s between reads of the tap (its ring holds 8 s)
+# s between reads of the tap (its ring holds 8 s): a bag needs no haste, and a read's numpy work costs
+# about as much for 20 records as for 100
+TAP_POLL = 0.1
 STAMP_WINDOW_NS = 10 * 1_000_000_000  # a stamp arriving this long after a newer one counts again (late)
 STAMP_WINDOW_MAX = 20_000  # held stamps before a sweep: 10 s of a 1 kHz graph, about 2 MB
 
@@ -206,19 +210,23 @@ class Recorder(ObserverNode):
                 return
             if self._stamped[topic]:
                 sec, nsec = _STAMP.unpack_from(data, 4)
-                self._count_stamp(topic, sec * 1_000_000_000 + nsec)
+                self._count_stamp(self._bit[topic], sec * 1_000_000_000 + nsec)
 
     def _write(self, topic: str, msgtype: str, log_ns: int, data: bytes) -> bool:
         """One message into the bag (its topic added first); False once the bag cannot be written (the
         recording has stopped: :meth:`_failed`). Called with the lock held."""
         try:
-            if topic not in self._writer.connections:
-                self._writer.add_topic(self._describe(topic, msgtype))
+            self._connect(topic, msgtype)
             self._writer.write(topic, log_ns, data)
         except OSError as err:
             self._failed(err)
             return False
         return True
+
+    def _connect(self, topic: str, msgtype: str) -> None:
+        """Add ``topic`` to the bag before its first message. Called with the lock held."""
+        if topic not in self._writer.connections:
+            self._writer.add_topic(self._describe(topic, msgtype))
 
     def _failed(self, err: OSError) -> None:
         """The bag cannot be written (a full disk): say so once, naming the bag, and record no more; the
@@ -239,25 +247,41 @@ class Recorder(ObserverNode):
     def _poll_tap(self) -> None:
         tap = self._tap
         assert tap is not None
-        batch = []
+        blocks, stamps = [], []
         for topic, msgtype in list(self._from_tap.items()):
             if topic not in tap.topics:  # its writer refused it: over DDS from now on
                 del self._from_tap[topic]
                 self._subscribe(topic, msgtype)
                 continue
             records = tap.poll(topic)
-            if records:
-                batch += [(r.wall_ns, topic, msgtype, r.stamp_ns, d)
-                          for r, d in zip(records, tap.cdrs(topic, records), strict=True)]
-        batch.sort(key=lambda b: b[0])  # one write order for the streams' interleaved batches
+            if not len(records):
+                continue
+            blocks += [(topic, records.wall_ns[index], rows) for index, rows in tap.rows(topic, records)]
+            if self._stamped[topic]:
+                stamps.append((self._bit[topic], records.stamp_ns))
         with self._lock:
-            if self._closed:
+            if self._closed or not blocks:
                 return
-            for wall_ns, topic, msgtype, stamp_ns, data in batch:
-                if not self._write(topic, msgtype, wall_ns, data):
-                    return
-                if self._stamped[topic]:
-                    self._count_stamp(topic, stamp_ns)
+            try:
+                for topic, _, _ in blocks:
+                    self._connect(topic, self._from_tap[topic])
+                self._writer.write_blocks(blocks)  # the streams' batches merged by publish time
+            except OSError as err:
+                self._failed(err)
+                return
+            if stamps:
+                self._count_stamps(stamps)
+
+    def _count_stamps(self, stamps: list[tuple[int, np.ndarray]]) -> None:
+        """:meth:`_count_stamp` of each distinct stamp of a tap poll (topic bit, stamps per topic) once,
+        with the bits of the topics that carried it."""
+        ns = np.concatenate([s for _, s in stamps])
+        bits = np.concatenate([np.full(s.size, bit, np.int64) for bit, s in stamps])
+        distinct, which = np.unique(ns, return_inverse=True)
+        masks = np.zeros(distinct.size, np.int64)
+        np.bitwise_or.at(masks, which, bits)
+        for stamp, mask in zip(distinct.tolist(), masks.tolist(), strict=True):
+            self._count_stamp(mask, stamp)
 
     def hears_over_dds(self, topic: str) -> bool:
         """``topic`` is subscribed over DDS now (not read from the tap, not held for the gate): a
@@ -268,8 +292,9 @@ class Recorder(ObserverNode):
         """Per tapped topic, samples the recorder fell too far behind to read."""
         return {t: self._tap.lost(t) for t in self._from_tap} if self._tap is not None else {}
 
-    def _count_stamp(self, topic: str, ns: int) -> None:
-        self._recent[ns] = self._recent.get(ns, 0) | self._bit[topic]
+    def _count_stamp(self, bits: int, ns: int) -> None:
+        """Stamp ``ns`` carried by the topics of ``bits``."""
+        self._recent[ns] = self._recent.get(ns, 0) | bits
         if ns > self._newest:
             self._newest = ns
             if len(self._recent) > STAMP_WINDOW_MAX:  # rarely: sweep what left the window

@@ -21,7 +21,8 @@ one a callback and a ``log`` per forwarded message; the sockets run on foxglove-
 Started by `flexlink launch --view`, the view reads the loop topics (joint_states, reference) from the
 launch's sample tap (flexlink.tap) instead, polled every :data:`TAP_POLL` s: a DDS reader in another
 process costs the loop's process a delivery per sample (issue 12 measured the view taking 0.26 of the
-deadlines that way), the tap a record written to shared memory. The other topics are subscribed as above.
+deadlines that way), the tap a record written to shared memory. A tapped stream that no client watches
+(and the scene does not need) is passed over unread. The other topics are subscribed as above.
 """
 
 from __future__ import annotations
@@ -33,6 +34,7 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 import foxglove
+import numpy as np
 from rcl_interfaces.msg import ParameterEvent
 from rcl_interfaces.srv import GetParameters
 from rclpy.parameter import parameter_value_to_python
@@ -49,7 +51,7 @@ from flexlink.ros.tools.introspect import message_type
 from flexlink.ros.tools.observer import ObserverNode
 from flexlink.ros.tools.recorder import graph_role
 from flexlink.scene import ArmScene
-from flexlink.tap import Record
+from flexlink.tap import Records
 from flexlink.viewer import SCENE_RATE, SCENE_TOPIC, Throttle, scene_update
 from flexlink_msgs.msg import Reference
 
@@ -128,7 +130,7 @@ class LiveView(ObserverNode):
         self._plant = self.node.resolve_topic_name(plant)  # the plant's full node name, as events carry it
         self._tap = TapReader(tap) if tap else None
         self._tapped: set[str] = set()
-        self._ref_records: list[Record] = []  # the tapped references of the last poll (and the one before)
+        self._references: list[tuple[int, float]] = []  # tapped (stamp, q_d) of the last poll and one before
         if self._tap is not None:
             self._tapped = self._tap.topics & set(self._channels)
             self.node.create_timer(TAP_POLL, self._poll_tap)
@@ -222,7 +224,8 @@ class LiveView(ObserverNode):
 
     def _poll_tap(self) -> None:
         """Forward the tapped samples since the last poll to the clients watching their topics (serialized
-        only then) and draw the scene frames due among them, each with the reference of its stamp."""
+        only then) and draw the scene frames due among them, each with the reference of its stamp; the
+        streams nobody watches now are passed over unread."""
         assert self._tap is not None
         tapped = self._tap.topics & set(self._channels)
         if tapped != self._tapped:  # a writer found its messages too wide to tap: subscribe to them
@@ -230,27 +233,46 @@ class LiveView(ObserverNode):
             self._reconcile()
         with self._lock:
             watched = {t for t, c in self._watched.items() if c}
-        ref_topic = next((t for t in tapped if self._roles[t] == "reference"), "")
-        states = []
-        for topic in sorted(tapped, key=lambda t: self._roles[t] != "reference"):  # references first
+        scene = SCENE_TOPIC in watched
+        states, refs = None, None
+        for topic in tapped:
+            role = self._roles[topic]
+            if topic not in watched and not (scene and role in SCENE_INPUTS):
+                self._tap.skip(topic)
+                continue
             records = self._tap.poll(topic)
             if topic in watched:
-                for r, data in zip(records, self._tap.cdrs(topic, records), strict=True):
-                    self._channels[topic].log(data, log_time=r.wall_ns)
+                channel, cdrs = self._channels[topic], self._tap.cdrs(topic, records)
+                for wall_ns, data in zip(records.wall_ns.tolist(), cdrs, strict=True):
+                    channel.log(data, log_time=wall_ns)
                 self.forwarded += len(records)
-            if self._roles[topic] == "reference" and records:
-                self._ref_records = [*self._ref_records[-1:], *records]
-            elif self._roles[topic] == "joint_states":
-                states = [(topic, r) for r in records]
-        if SCENE_TOPIC not in watched:
+            if role == "reference":
+                refs = (topic, records)
+            elif role == "joint_states":
+                states = (topic, records)
+        if scene:
+            self._draw_tapped(states, refs)
+
+    def _draw_tapped(self, states: tuple[str, Records] | None, refs: tuple[str, Records] | None) -> None:
+        """The scene frames due among a poll's tapped ``states``, each with the newest reference stamped at
+        or before it (from this poll, or the last one held)."""
+        if refs is not None and len(refs[1]):
+            topic, records = refs
+            q_d = self._tap.field(topic, records, "position")
+            self._references = [*self._references[-1:], *zip(records.stamp_ns.tolist(), q_d, strict=True)]
+        if states is None:
             return
-        for topic, r in states:
-            if self._throttle.due(r.stamp_ns):
-                # the reference of that sample: the newest stamped at or before it
-                k = bisect.bisect_right(self._ref_records, r.stamp_ns, key=lambda x: x.stamp_ns) - 1
-                q_d = (self._tap.message(ref_topic, self._ref_records[max(k, 0)]).position
-                       if self._ref_records else None)
-                self._render(r.stamp_ns, self._tap.message(topic, r).position, q_d, r.wall_ns)
+        topic, records = states
+        due = np.array([self._throttle.due(ns) for ns in records.stamp_ns.tolist()], bool)
+        if not due.any():
+            return
+        drawn = records.take(due)
+        stamps = [ns for ns, _ in self._references]
+        for ns, wall_ns, position in zip(drawn.stamp_ns.tolist(), drawn.wall_ns.tolist(),
+                                         self._tap.field(topic, drawn, "position"), strict=True):
+            k = bisect.bisect_right(stamps, ns) - 1
+            q_d = float(self._references[max(k, 0)][1]) if self._references else None
+            self._render(ns, position.tolist(), q_d, wall_ns)
 
     @property
     def tap_lost(self) -> int:
