@@ -416,12 +416,14 @@ OPERATOR = (("topic", "echo", "/hardware_bridge/status", "--once"), ("topic", "h
 
 
 @contextmanager
-def operator_alongside() -> Iterator[tuple[list[int], Callable[[], None]]]:
+def operator_alongside() -> Iterator[tuple[list[tuple[int, bool]], Callable[[], None]]]:
     """The OPERATOR commands, in turn, from the call of the yielded ``begin`` (the graph is up: typed
-    earlier, they failed finding no node) until the block ends; yields (their exit codes, begin)."""
+    earlier, they failed finding no node) until the block ends; yields (per command its exit code and
+    whether it ended after the block, i.e. the graph's end: begun in the run's last seconds, it found no
+    graph; begin)."""
     import threading
 
-    codes: list[int] = []
+    codes: list[tuple[int, bool]] = []
     begun, done = threading.Event(), threading.Event()
     flexlink = str(Path(sys.executable).with_name("flexlink"))
 
@@ -434,8 +436,8 @@ def operator_alongside() -> Iterator[tuple[list[int], Callable[[], None]]]:
                     break
                 at = time.monotonic() - t0
                 typed = subprocess.run([flexlink, *argv], capture_output=True, text=True, timeout=120)
-                codes.append(typed.returncode)
-                if typed.returncode != 0:  # when: a command typed as the run ends finds no graph
+                codes.append((typed.returncode, done.is_set()))
+                if typed.returncode != 0:
                     print(f"operator: flexlink {' '.join(argv)} typed {at:.1f} s after the arm, ended "
                           f"{time.monotonic() - t0:.1f} s after: exited {typed.returncode}: "
                           f"{typed.stderr.strip()[-300:]}", file=sys.stderr, flush=True)
@@ -529,8 +531,8 @@ def _rig_run(graph: str, bag: Path, seconds: float) -> dict:
         timeouts=sum(1 for a, b in zip(after, after[1:], strict=False) if a.armed and b.watchdog_expired),
         faults=bridge["faults"], age_ms_p99=float(np.percentile(ages, 99)), age_ms_max=float(ages.max()),
         samples_missed=bridge["samples_missed"], cpu_ms_per_s=cpu, graph_cpu_ms_per_s=sum(cpu.values()),
-        operator_commands=len(codes),
-        operator_failures=sum(1 for c in codes if c != 0))
+        operator_commands=len(codes), operator_failures=sum(1 for c, after in codes if c != 0 and not after),
+        operator_failures_ended_after_the_run=sum(1 for c, after in codes if c != 0 and after))
 
 
 def bench_virtual_rig(seconds: float = 60.0, pairs: int = 2) -> None:
