@@ -21,11 +21,12 @@ carries are read from it every :data:`TAP_POLL` s instead of being subscribed, s
 writes each sample to shared memory (a few microseconds) instead of delivering it to a reader in another
 process over DDS. The bag is the same: every sample, the publisher's CDR rebuilt from the template and the
 values (flexlink.ros.tap.TapReader), log times the publish times; a poll's records are rebuilt and written
-as one batch (flexlink.bag.BagWriter.write_blocks), with no Python object per message. A stream its writer found untappable is
-subscribed instead. Samples the recorder fell too far behind to read (more than the tap's 8 s ring) are
-counted and reported as missing. With ``gate``, such a recorder still subscribes to joint_states over DDS
-until time has started (the plant counts it among its ``min_subscribers``, so time starts only once the
-recorder's DDS readers, /rosout's among them, have discovered the graph), and only then drops it.
+as one batch (flexlink.bag.BagWriter.write_blocks), with no Python object per message. A stream its writer
+found untappable is subscribed instead. Samples the recorder fell too far behind to read (more than the
+tap's 8 s ring) are counted and reported as missing. With ``gate``, such a recorder still subscribes to
+joint_states over DDS until time has started (the plant counts it among its ``min_subscribers``, so time
+starts only once the recorder's DDS readers, /rosout's among them, have discovered the graph), and only
+then drops it.
 """
 
 from __future__ import annotations

@@ -60,8 +60,8 @@ VIEW_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT)
 SCENE_INPUTS = TAPPED_ROLES  # the graph roles the scene is drawn from: the loop's per-sample topics
 ASK_PERIOD = 1.0  # s between asks for the plant's arm parameters until it answers
 VIEW_NICE = 10  # `flexlink view` runs at this nice: behind the loop's processes when the CPU is short
-# s between reads of a launch's tap: 40 samples a read, the scene 56 ms late at most with the writers' 16-sample
-# batches (for eyes; a poll every 20 ms cost the view 67 ms/s instead of 50 on the 2-core VM)
+# s between reads of a launch's tap: 40 samples a read, the scene 56 ms late at most with the writers'
+# 16-sample batches (for eyes; a poll every 20 ms cost the view 67 ms/s instead of 50 on the 2-core VM)
 TAP_POLL = 0.04
 DEFAULT_PORT = 8765  # the Foxglove app's default connection (ws://localhost:8765)
 ARM_NAMES = frozenset(s.name for s in ARM_PARAMS)
