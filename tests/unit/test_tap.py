@@ -64,12 +64,18 @@ def test_a_lapped_reader_counts_the_lost_records_and_gets_the_rest_whole(path):
         assert got.values.tolist() == [[k, -k] for k in range(100, total)]
 
 
+def _written(writer: Tap, reader: Tap, n: int):
+    """``writer``'s joint_states stream begun one value wide with records 0 .. n - 1, and ``reader``'s."""
+    js, rd = writer.streams["/joint_states"], reader.streams["/joint_states"]
+    js.begin(b"t", 1)
+    for k in range(n):
+        js.write(k, WALL + k, (float(k),))
+    return js, rd
+
+
 def test_a_record_being_overwritten_is_counted_lost_not_returned(path):
     with Tap(path) as writer, Tap(path) as reader:
-        js, rd = writer.streams["/joint_states"], reader.streams["/joint_states"]
-        js.begin(b"t", 1)
-        for k in range(5):
-            js.write(k, WALL + k, (float(k),))
+        js, rd = _written(writer, reader, 5)
         # the writer lapping the reader, caught halfway through record 2's slot: its leading index is the
         # new one, its trailing one still the old
         slot = js._ring + 2 * SLOT
@@ -138,10 +144,7 @@ def test_a_new_template_goes_with_the_records_after_it_and_old_ones_are_kept_a_w
 
 def test_a_reader_that_skips_passes_the_records_unread_and_counts_none_lost(path):
     with Tap(path) as writer, Tap(path) as reader:
-        js, rd = writer.streams["/joint_states"], reader.streams["/joint_states"]
-        js.begin(b"t", 1)
-        for k in range(3):
-            js.write(k, WALL + k, (float(k),))
+        js, rd = _written(writer, reader, 3)
         rd.skip()
         js.write(3, WALL + 3, (3.0,))
         assert rd.read().stamp_ns.tolist() == [3] and rd.lost == 0
