@@ -215,7 +215,8 @@ def _bag_counts(bag: Path) -> tuple[dict[str, int], int | None]:
         counts = {c.topic: c.msgcount for c in reader.connections}
         diag = [c for c in reader.connections if c.topic.endswith("diagnostics")]
         published = None
-        for conn, _, data in reader.messages(connections=diag):
+        # (rosbags reads every topic for an empty selection: a bag without the summary has no diag)
+        for conn, _, data in reader.messages(connections=diag) if diag else ():
             values = typestore().deserialize_cdr(data, conn.msgtype).status[0].values
             published = int(next(v.value for v in values if v.key == "samples"))
     finally:
@@ -242,6 +243,9 @@ def _recorded(seconds: float, view: bool) -> dict:
             run.wait("loop closed: time starts")
             summary, cpu = run.summary("plant"), run.cpu_ms_per_s
         counts, published = _bag_counts(bag)
+        if published is None and not view:  # the next time, say what the launch said
+            print("realtime: the bag has no run summary; the launch's last lines:\n"
+                  + "".join(run.lines[-40:]), file=sys.stderr, flush=True)
     graph_cpu = sum(cpu.values())
     launch_cpu = sum(v for k, v in cpu.items() if k != "client")  # the launch's processes only
     # lost: None if the bag lacks the plant's run summary (its count of the samples published)
