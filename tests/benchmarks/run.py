@@ -420,11 +420,11 @@ OPERATOR = (("topic", "echo", "/hardware_bridge/status", "--once"), ("topic", "h
 
 
 @contextmanager
-def operator_alongside() -> Iterator[tuple[list[tuple[int, bool]], Callable[[], None]]]:
+def operator_alongside(seconds: float) -> Iterator[tuple[list[tuple[int, bool]], Callable[[], None]]]:
     """The OPERATOR commands, in turn, from the call of the yielded ``begin`` (the graph is up: typed
     earlier, they failed finding no node) until the block ends; yields (per command its exit code and
-    whether it ended after the block, i.e. the graph's end: begun in the run's last seconds, it found no
-    graph; begin)."""
+    whether it ended more than ``seconds`` after ``begin``, the run's length: after the graph, begun in
+    its last seconds it finds none; begin)."""
     import threading
 
     codes: list[tuple[int, bool]] = []
@@ -440,7 +440,7 @@ def operator_alongside() -> Iterator[tuple[list[tuple[int, bool]], Callable[[], 
                     break
                 at = time.monotonic() - t0
                 typed = subprocess.run([flexlink, *argv], capture_output=True, text=True, timeout=120)
-                codes.append((typed.returncode, done.is_set()))
+                codes.append((typed.returncode, time.monotonic() - t0 > seconds))
                 if typed.returncode != 0:
                     print(f"operator: flexlink {' '.join(argv)} typed {at:.1f} s after the arm, ended "
                           f"{time.monotonic() - t0:.1f} s after: exited {typed.returncode}: "
@@ -515,7 +515,7 @@ def _rig_run(graph: str, bag: Path, seconds: float) -> dict:
 
     import numpy as np
 
-    with operator_alongside() as (codes, begin):
+    with operator_alongside(seconds) as (codes, begin):
         run = Run(graph, "--duration", str(seconds), "--record", str(bag))
         code = run.wait("armed", on_mark=begin)
     bridge = run.summary("hardware_bridge")
