@@ -80,9 +80,9 @@ class Records:
     values: np.ndarray  # (n, width) float64
 
     @classmethod
-    def empty(cls, width: int = 0) -> Records:
+    def empty(cls) -> Records:
         none = np.empty(0, np.int64)
-        return cls(none, none, none, np.empty((0, width)))
+        return cls(none, none, none, np.empty((0, 0)))
 
     def __len__(self) -> int:
         return self.stamp_ns.size
